@@ -1,0 +1,1 @@
+"""Whole-body control (paper Sections III-IV) and the momentum MPC (seed notes)."""

@@ -1,0 +1,1 @@
+"""State estimation: the momentum Kalman filter of the MPC notes."""
