@@ -1,0 +1,135 @@
+"""Floating-base dynamics in the paper's CoM coordinates (Section III, eq. (4)), from pinocchio.
+
+The paper (following its ref. [23]) describes the base by the CoM position ``x_c`` and the waist
+orientation ``R_c``, with velocity ``nu_c = (xdot_c, omega_c)`` (``omega_c`` in the world frame).
+With pinocchio's velocity ``v = (v_base_local, omega_base_local, qdot)`` the generalized velocity
+``nu = (nu_c, qdot)`` is ``nu = T v`` with
+
+    T = [[R, J_com_w, J_com_q],     xdot_c  = J_com v  (the first block of J_com is R)
+         [0, R,       0      ],     omega_c = R omega_base_local
+         [0, 0,       I      ]]
+
+so that ``M_nu = T^-T M T^-1`` and ``C_nu = T^-T (C - M T^-1 Tdot) T^-1``. With pinocchio's
+Christoffel-consistent ``C`` (``Mdot - 2 C`` skew-symmetric), the transformed ``Mdot_nu - 2 C_nu``
+stays skew-symmetric (the extra terms are ``X - X^T``). In these coordinates the CoM decouples:
+the top-left block of ``M_nu`` is ``m I``, and the gravity force acts on the CoM rows only,
+``(-w_g, 0)`` in eq. (4).
+
+``T - I`` is non-zero only in its first six rows, so every product with ``T^-1`` is an identity
+plus a rank-6 update; nothing here forms or inverts a dense 33 x 33 transform.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from toro_gym.constants import FOOT_SITES, ROOT_BODY
+
+
+class CentroidalDynamics:
+    """Per-tick dynamics quantities in CoM coordinates; call :meth:`update` once per tick.
+
+    Attributes after ``update`` (all preallocated, overwritten each call):
+
+    - ``x_c``, ``xd_c`` (3,): CoM position and velocity, world.
+    - ``R_c`` (3, 3): waist (pelvis) orientation, world; ``omega_c`` (3,) its angular velocity, world.
+    - ``nu`` (nv,): ``(xd_c, omega_c, qdot)``.
+    - ``M``, ``C`` (nv, nv): inertia and Coriolis matrices in CoM coordinates.
+    - ``p_feet`` (2, 3), ``R_feet`` (2, 3, 3): sole-centre positions and orientations, world.
+    - ``J_feet`` (2, 6, nv): sole Jacobians (linear; angular), world-aligned, w.r.t. ``nu``.
+    - ``nu_feet`` (2, 6): sole twists (linear; angular velocity), world.
+    - ``Jdot_nu_feet`` (2, 6): the sole drift accelerations ``Jdot nu`` in CoM coordinates.
+    - ``h_g`` (6,): centroidal momentum (linear, angular about the CoM), world.
+    """
+
+    def __init__(self, model: pin.Model):
+        self.model = model
+        self.data = model.createData()
+        self.nv = model.nv
+        self.mass = float(sum(inert.mass for inert in model.inertias))
+        self.foot_frames = [model.getFrameId(s) for s in FOOT_SITES]
+        self.root_joint = model.getJointId("root")
+        if model.names[self.root_joint] != "root" or model.joints[self.root_joint].nv != 6:
+            raise ValueError(f"expected a free-flyer root joint for body {ROOT_BODY!r}")
+        nv = self.nv
+        self.x_c = np.zeros(3)
+        self.xd_c = np.zeros(3)
+        self.R_c = np.eye(3)
+        self.omega_c = np.zeros(3)
+        self.nu = np.zeros(nv)
+        self.M = np.zeros((nv, nv))
+        self.C = np.zeros((nv, nv))
+        self.p_feet = np.zeros((2, 3))
+        self.R_feet = np.zeros((2, 3, 3))
+        self.J_feet = np.zeros((2, 6, nv))
+        self.nu_feet = np.zeros((2, 6))
+        self.Jdot_nu_feet = np.zeros((2, 6))
+        self.h_g = np.zeros(6)
+        self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
+        self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
+        self._zero_a = np.zeros(nv)
+        self._MTi = np.zeros((nv, nv))
+        self._X = np.zeros((nv, nv))
+
+    def update(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, v)
+        pin.computeCoriolisMatrix(model, data, q, v)
+        pin.computeCentroidalMapTimeVariation(model, data, q, v)
+        m = self.mass
+        R = data.oMi[self.root_joint].rotation
+        self.R_c[:] = R
+        J_com = data.Jcom  # 3 x nv, w.r.t. v; J_com[:, 0:3] == R
+        self.x_c[:] = data.com[0]
+        self.xd_c[:] = data.vcom[0]
+        self.omega_c[:] = R @ v[3:6]
+        self.nu[0:3] = self.xd_c
+        self.nu[3:6] = self.omega_c
+        self.nu[6:] = v[6:]
+        self.h_g[:] = data.hg.vector
+
+        # T^-1 = I + Delta (rows 0:6): xdot part [R^T, -R^T J_w R^T, -R^T J_q], omega part [0, R^T, 0]
+        D = self.Delta
+        D[:] = 0.0
+        D[0:3, 0:3] = R.T - np.eye(3)
+        D[0:3, 3:6] = -R.T @ J_com[:, 3:6] @ R.T
+        D[0:3, 6:] = -R.T @ J_com[:, 6:]
+        D[3:6, 3:6] = R.T - np.eye(3)
+        # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
+        self.Tdot[0:3] = data.dAg[0:3] / m
+        self.Tdot[3:6] = 0.0
+        self.Tdot[3:6, 3:6] = R @ pin.skew(v[3:6])
+
+        M = data.M
+        M[:] = np.triu(M) + np.triu(M, 1).T
+        MTi = self._MTi
+        np.matmul(M[:, 0:6], D, out=MTi)
+        MTi += M  # M T^-1
+        self.M[:] = MTi
+        self.M += D.T @ MTi[0:6]  # T^-T (M T^-1)
+        # C_nu = T^-T (C - M T^-1 Tdot) T^-1
+        X = self._X
+        np.matmul(MTi[:, 0:6], self.Tdot, out=X)
+        np.subtract(data.C, X, out=X)
+        Y = X + X[:, 0:6] @ D
+        self.C[:] = Y
+        self.C += D.T @ Y[0:6]
+
+        # feet: placements, Jacobians in CoM coordinates, twists and drifts
+        pin.updateFramePlacements(model, data)
+        pin.forwardKinematics(model, data, q, v, self._zero_a)
+        acom_drift = data.dAg[0:3] @ v / m
+        for i, fid in enumerate(self.foot_frames):
+            oMf = data.oMf[fid]
+            self.p_feet[i] = oMf.translation
+            self.R_feet[i] = oMf.rotation
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            self.J_feet[i] = J
+            self.J_feet[i] += J[:, 0:6] @ D
+            self.nu_feet[i] = J @ v
+            a = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+            # Jdot_nu nu = Jdot v - J_nu Tdot v, and Tdot v = (acom_drift, 0, 0)
+            self.Jdot_nu_feet[i] = a
+            self.Jdot_nu_feet[i, 0:3] -= acom_drift
