@@ -1,0 +1,387 @@
+"""Contact-wrench QP of the whole-body controller (paper eqs. (11)-(14), transitions (24)-(25)).
+
+Formulation
+-----------
+The two foot wrenches ``w_i = (f_i, tau_i)`` (world frame, acting ON the robot at the sole centre
+``p_i``, i = LEFT, RIGHT) map to the wrench about the CoM through the grasp map
+(``J_grf,c^T`` of (11) in CoM coordinates)::
+
+    G = [G_0 G_1],   G_i = [[I3, 0], [skew(r_i), I3]],   r_i = p_i - x_c   (world),
+
+and the QP (13)-(14) with the CoM equality (11) as a soft constraint is::
+
+    min_f  1/2 (G f - b)^T Q_c (G f - b) + 1/2 (u - u_d)^T Q_f (u - u_d),
+    b = w_ff,c - w_g - w_c_imp   (given by the caller; (0, 0, m g, 0, 0, 0) at rest).
+
+**Variables in the foot frames.** The QP is solved for the *local* wrenches
+``u_i = blockdiag(R_i^T, R_i^T) w_i`` (``R_i`` = ``R_foot_world``), so ``f = T u`` with
+``T = blockdiag(R_0, R_0, R_1, R_1)`` and ``A = G T``. Then every contact constraint is a simple
+bound on ``u`` or a row of a *constant* matrix ``blockdiag(C, C)`` (20 x 12): only ``H``, the
+linear term and the bounds change per tick. ``Q_f`` weights the local components
+(``f_x, f_y, f_z, tau_x, tau_y, tau_z`` of each foot), and ``u_d`` is the desired wrench ``f_d``
+rotated into the foot frames: a regularization that does not depend on the heading of the feet.
+``Q_c >> Q_f``: the CoM task wins whenever the contact constraints allow it, and the QP is never
+infeasible.
+
+Contact constraints (foot frame, per foot; ``mu_p = mu / sqrt(2)`` makes the pyramid *inner* to
+the Coulomb cone of coefficient ``mu``, ``c_x = W/2 - margin``, ``c_y = L/2 - margin``)::
+
+    f_min <= f_z <= f_max                           unilateral, bounded normal force
+    |f_x| <= mu_p f_z,  |f_y| <= mu_p f_z           linearized friction pyramid
+    |tau_x| <= c_x f_z,  |tau_y| <= c_y f_z         CoP inside the (shrunk) sole rectangle
+    |tau_z| <= mu_z f_z                             bounded yaw torque
+
+written as the default box ``lo <= u_i <= hi`` with ``lo = (-mu_p, -mu_p, f_min/f_max, -c_x,
+-c_y, -mu_z) f_max``, ``hi = (mu_p, mu_p, 1, c_x, c_y, mu_z) f_max`` (the components other than
+``f_z`` are implied by the rows at full stance; they matter during transitions) and the homogeneous
+rows ``C u_i <= 0`` (10 rows).
+
+Continuous wrench transitions (25), generalized to all 6 components
+--------------------------------------------------------------------
+Each foot has a weight ``alpha_i`` in [0, 1] (0: swing, or the first instant after touchdown /
+the last before lift-off; 1: full stance) and the impedance wrench ``w_imp_i`` the swing-foot
+task (24) commands at that instant (world; ``u_imp_i`` in the foot frame). The constraints are::
+
+    alpha lo + (1 - alpha) u_imp  <=  u_i  <=  alpha hi + (1 - alpha) u_imp
+    C u_i  <=  (1 - alpha) max(C u_imp, 0)
+
+* ``alpha = 1``: the default constraints. ``alpha = 0``: the box collapses to ``u_i = u_imp``,
+  i.e. the foot wrench is pinned to its impedance wrench (this is also how a swing foot is
+  handled: the QP then solves for the other foot only). The rows hold there since
+  ``C u_imp <= max(C u_imp, 0)``.
+* Always feasible: for any ``w_0`` that satisfies the defaults (e.g. ``f_z = f_min``, the rest 0)
+  the point ``alpha w_0 + (1 - alpha) u_imp`` satisfies the box (``lo <= w_0 <= hi``, blended with
+  the same weights) and the rows (``alpha C w_0 + (1 - alpha) C u_imp <= 0 + (1 - alpha)
+  max(C u_imp, 0)``). This point is the fallback of `ContactQP.solve`.
+* Continuous in ``alpha`` (and in ``u_imp``, ``b``, ``r_i``, ``R_i``): all bounds are continuous
+  (piecewise linear) functions of ``alpha`` and ``u_imp``, the feasible set is never empty and the
+  cost is strongly convex (``Q_f > 0``); the minimizer of a strongly convex QP is Lipschitz in the
+  right-hand side of its linear constraints and in its linear term (Mangasarian & Shiau 1987), so
+  the foot wrenches, hence the torques (23), change continuously through touchdown and lift-off.
+
+The QP always has 12 variables and 12 bounds + 20 rows, whatever the contact state.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from toro_gym._validate import check_choice, check_range
+from toro_gym.constants import FOOT_LENGTH, FOOT_WIDTH
+
+BACKENDS = ("daqp", "quadprog", "qpsolvers_daqp", "qpsolvers_quadprog", "qpsolvers_osqp")
+"""Implemented QP backends: ``daqp`` / ``quadprog`` call the packages' own APIs (``daqp.Model`` keeps
+its workspace and warm-starts from the previous active set); ``qpsolvers_*`` go through
+``qpsolvers.solve_problem``. ``qpsolvers_osqp`` is inexact at its default tolerances."""
+
+N_VAR = 12
+"""QP variables: the two local foot wrenches ``(u_left, u_right)``, 6 each."""
+N_ROW = 20
+"""General constraint rows: 10 homogeneous rows (friction, CoP, yaw torque) per foot."""
+
+_OWNER = "ContactQPConfig"
+_NO_BOUND = 1e30
+
+
+@dataclass(frozen=True)
+class ContactQPConfig:
+    """Weights, contact limits and backend of the contact-wrench QP (SI units).
+
+    ``mu`` is the Coulomb coefficient; the pyramid uses ``mu / sqrt(2)`` so it lies inside the cone.
+    ``mu_z`` (m) bounds the yaw torque, ``|tau_z| <= mu_z f_z``: uniform pressure on the
+    0.22 m x 0.12 m sole could resist ``mu * 0.067 m * f_z`` (0.047 m at mu = 0.7), but that
+    limit shrinks as tangential force and CoP offset grow (limit surface), which the decoupled
+    rows ignore, so the default takes about half of it. ``cop_margin`` (m) shrinks the sole
+    rectangle on every side. ``q_c`` weights the CoM wrench residual ``(f_c, tau_c)`` (1/N^2,
+    1/(N m)^2), ``q_f`` the local foot wrench components ``(f_x, f_y, f_z, tau_x, tau_y, tau_z)``
+    of both feet; ``min(q_c) / max(q_f)`` must be at least 100 (``Q_c >> Q_f``). ``max_iter``
+    caps the active-set / ADMM iterations of daqp and OSQP (quadprog has no cap).
+    """
+
+    mu: float = 0.7
+    mu_z: float = 0.02
+    f_min: float = 50.0
+    f_max: float = 900.0
+    cop_margin: float = 0.01
+    q_c: tuple[float, ...] = (1e3,) * 6
+    q_f: tuple[float, ...] = (1e-3,) * 6
+    backend: str = "daqp"
+    max_iter: int = 1000
+
+    def __post_init__(self) -> None:
+        check_range(_OWNER, "mu", self.mu, 0.0, 2.0, lo_open=True)
+        check_range(_OWNER, "mu_z", self.mu_z, 0.0, 0.1, unit="m", lo_open=True)
+        check_range(_OWNER, "f_min", self.f_min, 0.0, 5000.0, unit="N")
+        check_range(_OWNER, "f_max", self.f_max, max(self.f_min, 0.0), 1e4, unit="N", lo_open=True)
+        check_range(_OWNER, "cop_margin", self.cop_margin, 0.0, min(FOOT_LENGTH, FOOT_WIDTH) / 2,
+                    unit="m", hi_open=True)
+        for name in ("q_c", "q_f"):
+            weights = getattr(self, name)
+            if not isinstance(weights, tuple) or len(weights) != 6:
+                raise ValueError(f"{_OWNER}.{name} = {weights!r}: must be a tuple of 6 weights")
+            for k, q in enumerate(weights):
+                check_range(_OWNER, f"{name}[{k}]", q, 0.0, 1e12, lo_open=True)
+        check_range(_OWNER, "q_c/q_f", min(self.q_c) / max(self.q_f), 1e2)
+        check_choice(_OWNER, "backend", self.backend, BACKENDS)
+        if not isinstance(self.max_iter, int) or isinstance(self.max_iter, bool):
+            raise ValueError(f"{_OWNER}.max_iter = {self.max_iter!r}: must be an int in [1, 1e+06]")
+        check_range(_OWNER, "max_iter", self.max_iter, 1, 1e6)
+
+    def limits(self) -> tuple[float, float, float]:
+        """``(mu_p, c_x, c_y)``: pyramid slope ``mu / sqrt(2)`` and CoP half-extents [m] of the sole."""
+        return self.mu / math.sqrt(2.0), FOOT_WIDTH / 2 - self.cop_margin, FOOT_LENGTH / 2 - self.cop_margin
+
+    def default_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Default bounds ``(lo, hi)`` on a local foot wrench at full stance, each (6,) [N, N m]."""
+        mu_p, c_x, c_y = self.limits()
+        hi = self.f_max * np.array([mu_p, mu_p, 1.0, c_x, c_y, self.mu_z])
+        lo = -hi
+        lo[2] = self.f_min
+        return lo, hi
+
+    def rows(self) -> np.ndarray:
+        """The homogeneous rows ``C`` (10, 6), ``C u <= 0`` on a local foot wrench at full stance.
+
+        Row pairs: ``+-f_x``, ``+-f_y`` (slope ``mu_p``), ``+-tau_x`` (``c_x``), ``+-tau_y``
+        (``c_y``), ``+-tau_z`` (``mu_z``), each minus its slope times ``f_z``.
+        """
+        mu_p, c_x, c_y = self.limits()
+        C = np.zeros((10, 6))
+        for k, (component, slope) in enumerate(((0, mu_p), (1, mu_p), (3, c_x), (4, c_y), (5, self.mu_z))):
+            C[2 * k, component], C[2 * k + 1, component] = 1.0, -1.0
+            C[2 * k : 2 * k + 2, 2] = -slope
+        return C
+
+
+# skew(r).ravel() == r @ _SKEW_BASIS
+_SKEW_BASIS = np.zeros((3, 9))
+for _l, (_j, _m) in enumerate(((2, 1), (0, 2), (1, 0))):
+    _SKEW_BASIS[_l, 3 * _j + _m] = 1.0
+    _SKEW_BASIS[_l, 3 * _m + _j] = -1.0
+
+
+def _view(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` reshaped without a copy (raises if impossible), so writes land in the parent buffer."""
+    return a.reshape(shape, copy=False)
+
+
+class ContactQP:
+    """The contact-wrench QP with preallocated buffers; one instance per controller.
+
+    After `solve`: ``last_status`` ("optimal" or the backend's failure), ``nonoptimal`` (True when
+    the backend did not report an optimum; the returned wrenches are then the always-feasible
+    fallback ``alpha w_0 + (1 - alpha) w_imp`` of the module docstring, with ``w_0`` carrying the
+    vertical demand ``b_z`` shared by stance weight, clipped to [f_min, f_max], and no tangential
+    force or torque), ``solve_time_us`` (wall time of the whole call, µs).
+    """
+
+    def __init__(self, config: ContactQPConfig | None = None) -> None:
+        self.config = ContactQPConfig() if config is None else config
+        cfg = self.config
+        self._lo_default, self._hi_default = cfg.default_box()
+        self._C_foot = cfg.rows()
+        self._CT_foot = np.ascontiguousarray(self._C_foot.T)
+        self._C = np.zeros((N_ROW, N_VAR))
+        self._C[:10, :6] = self._C_foot
+        self._C[10:, 6:] = self._C_foot
+        sqrt_qc = np.sqrt(cfg.q_c)
+        self._neg_sqrt_qc = -sqrt_qc
+        self._sqrt_qc_torque = sqrt_qc[3:, None, None]
+        self._skew_basis = _SKEW_BASIS * np.repeat(sqrt_qc[3:], 3)
+        self._qf = np.tile(cfg.q_f, 2)
+        self._Qf = np.diag(self._qf)
+        self._box_default = np.stack([self._lo_default, self._hi_default])[:, None, :]
+
+        # A_bar = sqrt(Q_c) G T (6, 12): cost 1/2 |A_bar u - sqrt(Q_c) b|^2 + 1/2 |u - u_d|^2_Qf
+        self._A_bar = np.zeros((6, N_VAR))
+        # [row block (force, torque), row, foot, column block (force, torque), column]
+        A5 = self._A_bar.reshape(2, 3, 2, 2, 3)
+        self._A_torque_torque = A5[1, :, :, 1, :]
+        # per foot (6, 3): sqrt(Q_c) [I3; skew(r_i)] R_i, the force columns of A_bar
+        self._A_force_cols = _view(A5[:, :, :, 0, :].transpose(2, 0, 1, 3), (2, 6, 3))
+        self._M = np.zeros((2, 6, 3))
+        self._M[:, :3, :] = np.diag(sqrt_qc[:3])
+        self._M_skew = _view(self._M[:, 3:, :], (2, 9))
+        self._H = np.zeros((N_VAR, N_VAR))
+        self._f = np.zeros(N_VAR)
+        self._b_bar = np.zeros(6)
+        self._u_d = np.zeros(N_VAR)
+        self._tmp = np.zeros(N_VAR)
+        self._beta = np.zeros(2)
+        self._beta_col = self._beta[:, None]
+        self._u_imp = np.zeros((2, 6))
+        self._beta_u_imp = np.zeros((2, 6))
+        # daqp layout: 12 simple bounds first, then the 20 rows (no lower bound)
+        self._bounds = np.full((2, N_VAR + N_ROW), -_NO_BOUND)
+        self._blower, self._bupper = self._bounds
+        self._box = _view(self._bounds[:, :N_VAR], (2, 2, 6))  # [lower/upper, foot, component]
+        self._row_ub = _view(self._bupper[N_VAR:], (2, 10))
+        self._u = np.zeros((2, 6))
+        self._out = np.zeros((2, 6))
+
+        self.last_status = "not solved"
+        self.nonoptimal = False
+        self.solve_time_us = 0.0
+        self._backend_solve = getattr(self, f"_setup_{cfg.backend}")()
+
+    # ------------------------------------------------- backends: solve(alpha) -> (u or None, status)
+    def _setup_daqp(self):
+        import daqp
+
+        model = daqp.Model()
+        self._build(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), np.zeros((2, 6)),
+                    np.zeros(6), None)
+        model.setup(self._H, self._f, self._C, self._bupper, self._blower,
+                    np.zeros(N_VAR + N_ROW, dtype=np.intc))
+        settings = model.settings
+        settings["iter_limit"] = self.config.max_iter
+        model.settings = settings
+
+        def solve(alpha):
+            # a pinned foot (lo == hi) needs no special case: daqp takes it as an equality
+            model.update(H=self._H, f=self._f, bupper=self._bupper, blower=self._blower)
+            x, _, exitflag, _ = model.solve()
+            return x, "optimal" if exitflag == 1 else f"daqp exitflag {exitflag}"
+
+        return solve
+
+    def _pinned_layouts(self) -> dict[tuple[bool, bool], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per ``(alpha_left == 0, alpha_right == 0)``: (pinned variables, free variables, free rows).
+
+        quadprog reports "constraints are inconsistent" for a box with ``lo == hi``, so the backends
+        built on it get a pinned foot as 6 equalities and drop its box and rows (implied there).
+        """
+        layouts = {}
+        for pinned in ((False, False), (False, True), (True, False), (True, True)):
+            var = [np.arange(6 * i, 6 * i + 6) for i in range(2)]
+            row = [np.arange(10 * i, 10 * i + 10) for i in range(2) if not pinned[i]]
+            layouts[pinned] = (
+                np.concatenate([var[i] for i in range(2) if pinned[i]] or [np.zeros(0, int)]),
+                np.concatenate([var[i] for i in range(2) if not pinned[i]] or [np.zeros(0, int)]),
+                np.concatenate(row or [np.zeros(0, int)]),
+            )
+        return layouts
+
+    def _setup_quadprog(self):
+        import quadprog
+
+        # min 1/2 x^T H x - a^T x  s.t.  C_qp^T x >= b_qp, the first meq as equalities; b_qp is
+        # gathered from [lo, -hi, -row_ub]: pinned x = lo, free x >= lo, -x >= -hi, -C x >= -row_ub
+        source = np.zeros(2 * N_VAR + N_ROW)
+        a = np.zeros(N_VAR)
+        eye = np.eye(N_VAR)
+        layouts = {}
+        for pinned, (eq, free, rows) in self._pinned_layouts().items():
+            C_qp = np.hstack([eye[:, eq], eye[:, free], -eye[:, free], -self._C[rows].T])
+            gather = np.concatenate([eq, free, N_VAR + free, 2 * N_VAR + rows])
+            layouts[pinned] = (C_qp, gather, np.zeros(gather.size), eq.size)
+
+        def solve(alpha):
+            C_qp, gather, b_qp, meq = layouts[alpha[0] == 0.0, alpha[1] == 0.0]
+            np.negative(self._f, out=a)
+            np.copyto(source[:N_VAR], self._blower[:N_VAR])
+            np.negative(self._bupper, out=source[N_VAR:])
+            np.take(source, gather, out=b_qp)
+            try:
+                return quadprog.solve_qp(self._H, a, C_qp, b_qp, meq)[0], "optimal"
+            except ValueError as err:
+                return None, f"quadprog: {err}"
+
+        return solve
+
+    def _setup_qpsolvers(self, solver: str, **options):
+        import qpsolvers
+
+        layouts = self._pinned_layouts()
+        eye = np.eye(N_VAR)
+
+        def solve(alpha):
+            eq, _, rows = layouts[alpha[0] == 0.0, alpha[1] == 0.0]
+            lb, ub = self._blower[:N_VAR].copy(), self._bupper[:N_VAR].copy()
+            lb[eq], ub[eq] = -_NO_BOUND, _NO_BOUND
+            problem = qpsolvers.Problem(self._H, self._f, self._C[rows], self._bupper[N_VAR + rows],
+                                        eye[eq] if eq.size else None, self._blower[eq] if eq.size else None,
+                                        lb, ub)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # OSQP: qpsolvers converts P and G to CSC itself
+                solution = qpsolvers.solve_problem(problem, solver=solver, **options)
+            return solution.x, "optimal" if solution.found else f"qpsolvers {solver}: not found"
+
+        return solve
+
+    def _setup_qpsolvers_daqp(self):
+        return self._setup_qpsolvers("daqp", iter_limit=self.config.max_iter)
+
+    def _setup_qpsolvers_quadprog(self):
+        return self._setup_qpsolvers("quadprog")
+
+    def _setup_qpsolvers_osqp(self):
+        return self._setup_qpsolvers("osqp", max_iter=self.config.max_iter)
+
+    # ------------------------------------------------------------------------------ problem data
+    def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d) -> None:
+        """Fill H, f and the bounds in place (13 small NumPy calls, no problem-sized allocation)."""
+        # A_bar: blocks sqrt(Q_c) [[R_i, 0], [skew(r_i) R_i, R_i]]; H = A_bar^T A_bar + Q_f
+        np.matmul(r_foot_com_world, self._skew_basis, out=self._M_skew)
+        np.matmul(self._M, R_foot_world, out=self._A_force_cols)
+        np.multiply(self._sqrt_qc_torque, R_foot_world.transpose(1, 0, 2), out=self._A_torque_torque)
+        np.matmul(self._A_bar.T, self._A_bar, out=self._H)
+        np.add(self._H, self._Qf, out=self._H)
+        np.multiply(self._neg_sqrt_qc, b, out=self._b_bar)
+        np.matmul(self._b_bar, self._A_bar, out=self._f)
+        if f_d is not None:
+            # v^T R == (R^T v)^T: both 3-vectors of each foot into the foot frame at once
+            np.matmul(f_d.reshape(2, 2, 3), R_foot_world, out=self._u_d.reshape(2, 2, 3))
+            np.multiply(self._qf, self._u_d, out=self._tmp)
+            np.subtract(self._f, self._tmp, out=self._f)
+
+        # (25): box alpha lo + beta u_imp <= u <= alpha hi + beta u_imp; rows C u <= max(C beta u_imp, 0)
+        np.subtract(1.0, alpha, out=self._beta)
+        np.matmul(w_imp.reshape(2, 2, 3), R_foot_world, out=self._u_imp.reshape(2, 2, 3))
+        np.multiply(self._beta_col, self._u_imp, out=self._beta_u_imp)
+        np.matmul(self._beta_u_imp, self._CT_foot, out=self._row_ub)
+        np.maximum(self._row_ub, 0.0, out=self._row_ub)
+        np.multiply(alpha[:, None], self._box_default, out=self._box)
+        np.add(self._box, self._beta_u_imp, out=self._box)
+
+    def _fallback(self, alpha: np.ndarray, b: np.ndarray) -> None:
+        """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` into ``self._u`` (foot frames)."""
+        share = float(np.clip(b[2] / max(float(alpha.sum()), 1.0), self.config.f_min, self.config.f_max))
+        np.copyto(self._u, self._beta_u_imp)
+        self._u[:, 2] += share * alpha
+
+    def solve(
+        self,
+        r_foot_com_world: np.ndarray,
+        R_foot_world: np.ndarray,
+        alpha: np.ndarray,
+        w_imp: np.ndarray,
+        b: np.ndarray,
+        f_d: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Foot wrenches (2, 6) ``(f, tau)`` in the world frame, acting on the robot at the soles.
+
+        ``r_foot_com_world`` (2, 3): ``p_sole_i - x_c`` [m]; ``R_foot_world`` (2, 3, 3): sole
+        orientations; ``alpha`` (2,): stance weights, each in [0, 1] (not checked: hot path);
+        ``w_imp`` (2, 6): the impedance wrenches (24) of the feet [N, N m, world]; ``b`` (6,): the
+        demanded CoM wrench ``w_ff,c - w_g - w_c_imp`` [N, N m, world, about the CoM]; ``f_d``
+        (2, 6): desired foot wrenches [world], zeros if None. The returned array is owned by this object and
+        overwritten by the next call: copy it to keep it.
+        """
+        t0 = time.perf_counter_ns()
+        self._build(r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d)
+        x, self.last_status = self._backend_solve(alpha)
+        self.nonoptimal = self.last_status != "optimal"
+        if self.nonoptimal:
+            self._fallback(alpha, b)
+        else:
+            np.copyto(self._u.reshape(N_VAR), x)
+        # world wrench of each 3-vector: R u == (u^T R^T)^T
+        np.matmul(self._u.reshape(2, 2, 3), R_foot_world.transpose(0, 2, 1), out=self._out.reshape(2, 2, 3))
+        self.solve_time_us = (time.perf_counter_ns() - t0) * 1e-3
+        return self._out
