@@ -64,6 +64,7 @@ The QP always has 12 variables and 12 bounds + 20 rows, whatever the contact sta
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 import warnings
@@ -256,14 +257,15 @@ class ContactQP:
         quadprog reports "constraints are inconsistent" for a box with ``lo == hi``, so the backends
         built on it get a pinned foot as 6 equalities and drop its box and rows (implied there).
         """
+        def indices(blocks):
+            return np.concatenate(blocks) if blocks else np.zeros(0, dtype=int)
+
         layouts = {}
-        for pinned in ((False, False), (False, True), (True, False), (True, True)):
-            var = [np.arange(6 * i, 6 * i + 6) for i in range(2)]
-            row = [np.arange(10 * i, 10 * i + 10) for i in range(2) if not pinned[i]]
+        for pinned in itertools.product((False, True), repeat=2):
             layouts[pinned] = (
-                np.concatenate([var[i] for i in range(2) if pinned[i]] or [np.zeros(0, int)]),
-                np.concatenate([var[i] for i in range(2) if not pinned[i]] or [np.zeros(0, int)]),
-                np.concatenate(row or [np.zeros(0, int)]),
+                indices([np.arange(6 * i, 6 * i + 6) for i in range(2) if pinned[i]]),
+                indices([np.arange(6 * i, 6 * i + 6) for i in range(2) if not pinned[i]]),
+                indices([np.arange(10 * i, 10 * i + 10) for i in range(2) if not pinned[i]]),
             )
         return layouts
 
@@ -368,10 +370,11 @@ class ContactQP:
 
         ``r_foot_com_world`` (2, 3): ``p_sole_i - x_c`` [m]; ``R_foot_world`` (2, 3, 3): sole
         orientations; ``alpha`` (2,): stance weights, each in [0, 1] (not checked: hot path);
-        ``w_imp`` (2, 6): the impedance wrenches (24) of the feet [N, N m, world]; ``b`` (6,): the
+        ``w_imp`` (2, 6): the feet's impedance wrenches (24), ``K (x - x^d) + D (xdot - xdot^d)``, in
+        the same convention as the result (on the robot at the sole) [N, N m, world]; ``b`` (6,): the
         demanded CoM wrench ``w_ff,c - w_g - w_c_imp`` [N, N m, world, about the CoM]; ``f_d``
-        (2, 6): desired foot wrenches [world], zeros if None. The returned array is owned by this object and
-        overwritten by the next call: copy it to keep it.
+        (2, 6): desired foot wrenches [world], zeros if None. The returned array is owned by this
+        object and overwritten by the next call: copy it to keep it.
         """
         t0 = time.perf_counter_ns()
         self._build(r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d)

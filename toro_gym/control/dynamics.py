@@ -71,6 +71,8 @@ class CentroidalDynamics:
         self._zero_a = np.zeros(nv)
         self._MTi = np.zeros((nv, nv))
         self._X = np.zeros((nv, nv))
+        self._Msym = np.zeros((nv, nv))
+        self._lower = np.tril_indices(nv, -1)
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
@@ -102,8 +104,9 @@ class CentroidalDynamics:
         self.Tdot[3:6] = 0.0
         self.Tdot[3:6, 3:6] = R @ pin.skew(v[3:6])
 
-        M = data.M
-        M[:] = np.triu(M) + np.triu(M, 1).T
+        M = self._Msym  # pinocchio fills the upper triangle only
+        M[:] = data.M
+        M[self._lower] = M.T[self._lower]
         MTi = self._MTi
         np.matmul(M[:, 0:6], D, out=MTi)
         MTi += M  # M T^-1

@@ -108,17 +108,21 @@ def rotation_spring(R: np.ndarray, R_d: np.ndarray, k: np.ndarray, out: np.ndarr
     tr = Re[0, 0] + Re[1, 1] + Re[2, 2]
     eta = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
     if eta > 1e-6:
-        eps = np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]]) / (4 * eta)
-    else:  # a half turn: pick the axis from the largest diagonal element
+        s = 0.25 / eta
+        ex, ey, ez = (Re[2, 1] - Re[1, 2]) * s, (Re[0, 2] - Re[2, 0]) * s, (Re[1, 0] - Re[0, 1]) * s
+    else:  # a half turn: the axis from the largest diagonal element
         i = int(np.argmax(np.diag(Re)))
-        eps = np.zeros(3)
-        eps[i] = 0.5 * math.sqrt(max(1 + 2 * Re[i, i] - tr, 0.0))
-        j, k_ = (i + 1) % 3, (i + 2) % 3
-        eps[j] = (Re[j, i] + Re[i, j]) / (4 * eps[i])
-        eps[k_] = (Re[k_, i] + Re[i, k_]) / (4 * eps[i])
-    Ks = k * eps
-    # E^T Ks = eta Ks + [eps]x Ks
-    out[:] = -2.0 * (R @ (eta * Ks + np.cross(eps, Ks)))
+        e = [0.0, 0.0, 0.0]
+        e[i] = 0.5 * math.sqrt(max(1 + 2 * Re[i, i] - tr, 0.0))
+        for j in ((i + 1) % 3, (i + 2) % 3):
+            e[j] = (Re[j, i] + Re[i, j]) / (4 * e[i])
+        ex, ey, ez = e
+    kx, ky, kz = k[0] * ex, k[1] * ey, k[2] * ez
+    # -2 R E^T (Sigma eps), E^T x = eta x + eps cross x (scalar arithmetic: np.cross costs ~15 us)
+    out[0] = -2.0 * (eta * kx + ey * kz - ez * ky)
+    out[1] = -2.0 * (eta * ky + ez * kx - ex * kz)
+    out[2] = -2.0 * (eta * kz + ex * ky - ey * kx)
+    out[:] = R @ out
     return out
 
 
@@ -199,6 +203,9 @@ class WholeBodyController:
         self._nu_d = np.zeros(nv)
         self._nudot_d = np.zeros(nv)
         self._rhs = np.zeros((12, 2))
+        self._rhs_v = self._rhs[:, 0].reshape(2, 6)
+        self._rhs_a = self._rhs[:, 1].reshape(2, 6)
+        self._e_twist = np.zeros((2, 6))
         self._R_foot_d = np.zeros((2, 3, 3))
         self._tmp3 = np.zeros(3)
         self._r = np.zeros((2, 3))
@@ -211,24 +218,20 @@ class WholeBodyController:
         cfg, dyn, out = self.cfg, self.dyn, self.out
         # (7): task-space references -> nu^d, nudot^d
         nu_d, nudot_d = self._nu_d, self._nudot_d
-        nu_d[:] = 0.0
-        nudot_d[:] = 0.0
         nu_d[0:3] = ref.com_vel
         nudot_d[0:3] = ref.com_acc
         J = dyn.J_feet
-        rhs = self._rhs
-        for i in (LEFT, RIGHT):
-            s = slice(6 * i, 6 * i + 6)
-            rhs[s.start : s.start + 3, 0] = ref.foot_vel[i]
-            rhs[s.start + 3 : s.stop, 0] = ref.foot_angvel[i]
-            rhs[s.start : s.start + 3, 1] = ref.foot_acc[i]
-            rhs[s.start + 3 : s.stop, 1] = ref.foot_angacc[i]
-            rhs[s, 1] -= dyn.Jdot_nu_feet[i]
-            # CoM-part of the foot rows (the posture rows have q_pose^d dot = 0)
-            rhs[s, 0] -= J[i][:, 0:3] @ nu_d[0:3]
-            rhs[s, 1] -= J[i][:, 0:3] @ nudot_d[0:3]
-        A = J[:, :, self.leg_cols].reshape(12, 12)
-        sol = np.linalg.solve(A, rhs)
+        rhs_v, rhs_a = self._rhs_v, self._rhs_a  # (2, 6) views of the two right-hand sides
+        rhs_v[:, 0:3] = ref.foot_vel
+        rhs_v[:, 3:6] = ref.foot_angvel
+        rhs_a[:, 0:3] = ref.foot_acc
+        rhs_a[:, 3:6] = ref.foot_angacc
+        rhs_a -= dyn.Jdot_nu_feet
+        np.subtract(dyn.nu_feet, rhs_v, out=self._e_twist)  # sole twist errors, for (24) below
+        # the CoM columns of a sole Jacobian are (I; 0); omega_c^d = 0 and qdot_pose^d = 0
+        rhs_v[:, 0:3] -= ref.com_vel
+        rhs_a[:, 0:3] -= ref.com_acc
+        sol = np.linalg.solve(J[:, :, self.leg_cols].reshape(12, 12), self._rhs)
         nu_d[self.leg_cols] = sol[:, 0]
         nudot_d[self.leg_cols] = sol[:, 1]
 
@@ -246,12 +249,12 @@ class WholeBodyController:
 
         # (24): foot impedance wrenches (the swing task; used by (25) for every foot)
         w_imp = out.w_imp_feet
+        np.subtract(dyn.p_feet, ref.foot_pos, out=w_imp[:, 0:3])
+        w_imp[:, 0:3] *= self.K_f[0:3]
+        w_imp += self.D_f * self._e_twist
         for i in (LEFT, RIGHT):
             Rd = rpy_to_matrix(ref.foot_rpy[i], self._R_foot_d[i])
-            w_imp[i, 0:3] = self.K_f[0:3] * (dyn.p_feet[i] - ref.foot_pos[i])
-            w_imp[i, 0:3] += self.D_f[0:3] * (dyn.nu_feet[i, 0:3] - ref.foot_vel[i])
-            rotation_spring(dyn.R_feet[i], Rd, self.K_f[3:6], self._tmp3)
-            w_imp[i, 3:6] = self._tmp3 + self.D_f[3:6] * (dyn.nu_feet[i, 3:6] - ref.foot_angvel[i])
+            w_imp[i, 3:6] += rotation_spring(dyn.R_feet[i], Rd, self.K_f[3:6], self._tmp3)
 
         # (13)-(14), (25): contact wrenches
         alpha = self._alpha
