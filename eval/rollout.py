@@ -1,0 +1,136 @@
+"""One closed-loop rollout of the walking controller, with metrics, plots and a video.
+
+    python -m eval.rollout --terrain flat --policy baseline --seconds 20 --seed 0 --json out/flat.json
+
+Prints the metrics and writes them as JSON (keys documented in the README); ``--plots DIR`` writes
+the paper-style figures, ``--video PATH`` an MP4 (or GIF) rendered offscreen (``MUJOCO_GL=egl``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+from toro_gym.planning import GaitConfig
+from toro_gym.sim import Push, SimConfig, run_closed_loop
+from toro_gym.terrain import TERRAINS, TerrainConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval.rollout", description=__doc__.splitlines()[0])
+    p.add_argument("--terrain", default="flat", choices=TERRAINS)
+    p.add_argument("--policy", default="baseline", help="'baseline' (the model-based controller)")
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated time, s")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--step-length", type=float, default=0.15, help="m")
+    p.add_argument("--step-width", type=float, default=0.20, help="lateral distance between the feet, m")
+    p.add_argument("--steps", type=int, default=None, help="number of steps (default: fill --seconds)")
+    p.add_argument("--t-ss", type=float, default=0.7, help="single-support time, s")
+    p.add_argument("--t-ds", type=float, default=0.3, help="double-support time, s")
+    p.add_argument("--step-height", type=float, default=0.05, help="swing apex height, m")
+    p.add_argument("--stand", action="store_true", help="balance in place without stepping")
+    p.add_argument("--push", action="append", default=[], metavar="t,Fx,Fy,duration",
+                   help="a force on the torso (N, world) from t for duration (s); repeatable")
+    p.add_argument("--no-stabilization", action="store_true", help="disable stance-foot damping")
+    p.add_argument("--no-wrench-transition", action="store_true", help="instantaneous contact switches")
+    p.add_argument("--json", type=Path, default=None, help="write the metrics here")
+    p.add_argument("--plots", type=Path, default=None, help="write paper-style PNG figures here")
+    p.add_argument("--video", type=Path, default=None, help="write a video (.mp4 or .gif) here")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    """The :class:`SimConfig` the CLI arguments describe (raises ValueError on bad values)."""
+    base = SimConfig()
+    wbc = dataclasses.replace(
+        base.wbc, stabilization=not args.no_stabilization, wrench_transition=not args.no_wrench_transition
+    )
+    gait = None
+    if not args.stand:
+        g0 = GaitConfig()
+        n_steps = args.steps
+        if n_steps is None:
+            cycle = args.t_ss + args.t_ds
+            n_steps = max(1, math.floor((args.seconds - g0.t_init - g0.t_final) / cycle))
+        gait = GaitConfig(
+            step_length=args.step_length,
+            step_width=args.step_width,
+            n_steps=n_steps,
+            t_ss=args.t_ss,
+            t_ds=args.t_ds,
+            step_height=args.step_height,
+            com_height=wbc.com_height,
+        )
+    return dataclasses.replace(
+        base,
+        terrain=TerrainConfig.default(args.terrain),
+        gait=gait,
+        wbc=wbc,
+        pushes=tuple(Push.parse(s) for s in args.push),
+    )
+
+
+class VideoWriter:
+    """Offscreen frames of the robot (tracking camera) collected during the rollout."""
+
+    def __init__(self, width: int = 640, height: int = 480):
+        self.size = (height, width)
+        self.renderer = None
+        self.frames = []
+
+    def __call__(self, loop) -> None:
+        if self.renderer is None:  # the model exists only once the loop does
+            import mujoco
+
+            self.renderer = mujoco.Renderer(loop.model, height=self.size[0], width=self.size[1])
+            self.cam = mujoco.MjvCamera()
+            self.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            self.cam.trackbodyid = loop.model.body("pelvis").id
+            self.cam.distance, self.cam.elevation, self.cam.azimuth = 3.2, -15.0, 120.0
+        self.renderer.update_scene(loop.data, self.cam)
+        self.frames.append(self.renderer.render().copy())
+
+    def save(self, path: Path, fps: int = 30) -> None:
+        import imageio.v2 as imageio
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix == ".gif":
+            imageio.mimsave(path, self.frames, duration=1.0 / fps)
+        else:
+            imageio.mimsave(path, self.frames, fps=fps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.policy != "baseline":
+        raise SystemExit(f"--policy {args.policy!r}: only 'baseline' is available in this version")
+    try:
+        cfg = config_from_args(args)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    video = VideoWriter() if args.video is not None else None
+    metrics, rec, _ = run_closed_loop(cfg, args.seconds, args.seed, frame_callback=video)
+    result = {"terrain": args.terrain, "seed": args.seed, "policy": args.policy, **metrics}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    if args.plots is not None:
+        from eval.figures import plot_normal_force, plot_stance_velocity, plot_tracking
+
+        args.plots.mkdir(parents=True, exist_ok=True)
+        plot_tracking(rec, args.plots / "tracking.png", title=f"{args.terrain}, seed {args.seed}")
+        plot_normal_force(rec, args.plots / "normal_force.png")
+        plot_stance_velocity(rec, args.plots / "stance_velocity.png")
+    if video is not None:
+        video.save(args.video)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

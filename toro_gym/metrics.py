@@ -1,0 +1,124 @@
+"""Per-tick recording of a closed-loop run and the rollout metrics computed from it.
+
+The metric names are the contract of ``python -m eval.rollout --json`` (see README).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from toro_gym.constants import CONTROL_DT
+
+
+@dataclass
+class Recorder:
+    """Preallocated per-tick log (world frame, SI units). ``n`` ticks fit; ``k`` are filled."""
+
+    n: int
+    n_tau: int
+
+    def __post_init__(self) -> None:
+        n = self.n
+        self.k = 0
+        self.t = np.zeros(n)
+        self.com = np.zeros((n, 3))
+        self.com_ref = np.zeros((n, 3))
+        self.dcm = np.zeros((n, 3))
+        self.dcm_ref = np.zeros((n, 3))
+        self.feet = np.zeros((n, 2, 3))
+        self.feet_ref = np.zeros((n, 2, 3))
+        self.foot_twist = np.zeros((n, 2, 6))
+        self.contact = np.zeros((n, 2), dtype=bool)
+        self.contact_weight = np.zeros((n, 2))
+        self.fz_measured = np.zeros((n, 2))
+        self.f_grf = np.zeros((n, 2, 6))
+        self.tau = np.zeros((n, self.n_tau))
+        self.controller_us = np.zeros(n)
+        self.clipped = np.zeros(n, dtype=np.int32)
+        self.qp_nonoptimal = np.zeros(n, dtype=bool)
+
+    def record(self, loop) -> None:
+        """Append the state of a :class:`toro_gym.sim.ClosedLoop` after its last tick."""
+        k = self.k
+        if k >= self.n:
+            raise IndexError(f"Recorder full ({self.n} ticks)")
+        dyn, ref, out = loop.dyn, loop.sample, loop.wbc.out
+        b = loop.wbc.b
+        self.t[k] = loop.t
+        self.com[k] = dyn.x_c
+        self.com_ref[k] = ref.com_pos
+        self.dcm[k] = dyn.x_c + b * dyn.xd_c
+        self.dcm_ref[k] = ref.dcm
+        self.feet[k] = dyn.p_feet
+        self.feet_ref[k] = ref.foot_pos
+        self.foot_twist[k] = dyn.nu_feet
+        self.contact[k] = ref.contact
+        self.contact_weight[k] = ref.contact_weight
+        self.fz_measured[k] = loop.ft_wrench[:, 2]
+        self.f_grf[k] = out.f_grf
+        self.tau[k] = out.tau[loop.torque_idx]
+        self.controller_us[k] = loop.last_controller_us
+        self.clipped[k] = out.clipped
+        self.qp_nonoptimal[k] = out.qp_nonoptimal
+        self.k = k + 1
+
+    def view(self, name: str) -> np.ndarray:
+        """The filled part of one log."""
+        return getattr(self, name)[: self.k]
+
+
+def touchdown_errors(rec: Recorder) -> np.ndarray:
+    """Horizontal distance (m) between actual and planned sole centre at each touchdown."""
+    c = rec.view("contact")
+    errs = []
+    for i in range(2):
+        td = np.flatnonzero(~c[:-1, i] & c[1:, i]) + 1
+        for k in td:
+            errs.append(np.linalg.norm(rec.feet[k, i, :2] - rec.feet_ref[k, i, :2]))
+    return np.asarray(errs)
+
+
+def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: float) -> dict:
+    """The ``eval.rollout`` JSON metrics (units in the key names)."""
+    k = rec.k
+    t = rec.view("t")
+    com, com_ref = rec.view("com"), rec.view("com_ref")
+    dcm, dcm_ref = rec.view("dcm"), rec.view("dcm_ref")
+    dcm_err = np.abs(dcm[:, :2] - dcm_ref[:, :2]) * 1e3
+    com_err = np.abs(com[:, :2] - com_ref[:, :2]) * 1e3
+    tau = rec.view("tau")
+    tau_jump = float(np.abs(np.diff(tau, axis=0)).max()) if k > 1 else 0.0
+    full_stance = rec.view("contact_weight") >= 1.0
+    tw = rec.view("foot_twist")
+    stance_v = tw[:, :, 0:3][full_stance]
+    stance_w = tw[:, :, 3:6][full_stance]
+    c = rec.view("contact")
+    steps = int(np.count_nonzero(~c[:-1] & c[1:])) if k > 1 else 0
+    td = touchdown_errors(rec)
+    sim_s = float(t[-1]) if k else 0.0
+    distance = float(com[-1, 0] - com[0, 0]) if k else 0.0
+    us = rec.view("controller_us")
+    return {
+        "sim_seconds": sim_s,
+        "fell": bool(fell),
+        "fall_time_s": fall_time,
+        "distance_m": distance,
+        "mean_speed_mps": distance / sim_s if sim_s > 0 else 0.0,
+        "steps_taken": steps,
+        "dcm_err_mean_mm": dcm_err.mean(axis=0).tolist() if k else [0.0, 0.0],
+        "dcm_err_max_mm": dcm_err.max(axis=0).tolist() if k else [0.0, 0.0],
+        "com_err_mean_mm": com_err.mean(axis=0).tolist() if k else [0.0, 0.0],
+        "com_err_max_mm": com_err.max(axis=0).tolist() if k else [0.0, 0.0],
+        "touchdown_err_max_cm": float(td.max() * 100) if td.size else 0.0,
+        "tau_max_jump_Nm": tau_jump,
+        "stance_foot_angvel_rms": float(np.sqrt(np.mean(np.sum(stance_w**2, axis=1)))) if stance_w.size else 0.0,
+        "stance_foot_vel_rms": float(np.sqrt(np.mean(np.sum(stance_v**2, axis=1)))) if stance_v.size else 0.0,
+        "qp_nonoptimal": int(np.count_nonzero(rec.view("qp_nonoptimal"))),
+        "torque_clipped_ticks": int(np.count_nonzero(rec.view("clipped"))),
+        "controller_us_median": float(np.median(us)) if k else 0.0,
+        "controller_us_p99": float(np.percentile(us, 99)) if k else 0.0,
+        "rtf": sim_s / wall_s if wall_s > 0 else 0.0,
+        "dt_s": CONTROL_DT,
+    }

@@ -1,0 +1,268 @@
+"""The closed loop at 1 kHz without gym: sensors -> state -> planner -> WBC -> torques -> ``mj_step``.
+
+Used by the env, the evaluation scripts and the benchmarks. One :class:`ClosedLoop` owns the
+MuJoCo model and data, the pinocchio model, the walking reference and the controller; every
+array of the hot path is allocated once in ``__init__``.
+
+Sensing. Joint positions and velocities come from the MJCF's encoder sensors (``jointpos`` /
+``jointvel``), optionally with noise. The floating-base pose and twist come from the simulator's
+ground truth: the **ideal base estimator** (``SimConfig.base_estimator = "ideal"``), as the
+issue allows; noise can be injected on it. The ankle F/T sensors are read every tick into
+``ClosedLoop.ft_wrench`` (ground reaction at the sole, world frame) for the momentum estimator
+and the plots.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from toro_gym._validate import check_choice, check_range
+from toro_gym.constants import (
+    ANKLE_FT_SITES,
+    CONTROL_DT,
+    FOOT_SITES,
+    LEG_JOINTS,
+    NECK_JOINTS,
+    TORQUE_JOINTS,
+)
+from toro_gym.control.dynamics import CentroidalDynamics
+from toro_gym.control.wbc import WBCConfig, WholeBodyController
+from toro_gym.metrics import Recorder, rollout_metrics
+from toro_gym.planning import GaitConfig, WalkingReference
+from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
+from toro_gym.terrain import TerrainConfig, add_terrain
+
+
+@dataclass(frozen=True)
+class Push:
+    """A horizontal force on the torso: ``force`` (N, world x and y) from ``t`` (s) for ``duration`` (s)."""
+
+    t: float
+    force: tuple[float, float]
+    duration: float
+
+    def __post_init__(self) -> None:
+        check_range("Push", "t", self.t, 0.0, 1e4, "s")
+        check_range("Push", "duration", self.duration, 0.0, 10.0, "s", lo_open=True)
+        for i, f in enumerate(self.force):
+            check_range("Push", f"force[{i}]", f, -5000.0, 5000.0, "N")
+
+    @classmethod
+    def parse(cls, text: str) -> Push:
+        """Parse ``"t,Fx,Fy,duration"`` (the rollout CLI's ``--push``)."""
+        parts = text.split(",")
+        if len(parts) != 4:
+            raise ValueError(f"--push {text!r}: expected t,Fx,Fy,duration (4 comma-separated numbers)")
+        t, fx, fy, dur = (float(p) for p in parts)
+        return cls(t, (fx, fy), dur)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything that defines one closed-loop run (besides the seed)."""
+
+    terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig.default("flat"))
+    gait: GaitConfig | None = None
+    """Walking parameters; ``None`` balances in place without stepping."""
+    wbc: WBCConfig = field(default_factory=WBCConfig)
+    pushes: tuple[Push, ...] = ()
+    base_estimator: str = "ideal"
+    """Where the floating-base state comes from: ``"ideal"`` = the simulator's ground truth."""
+    base_noise_pos: float = 0.0
+    """Std of white noise on the base position, m."""
+    base_noise_vel: float = 0.0
+    """Std of white noise on the base linear velocity, m/s."""
+    base_noise_angvel: float = 0.0
+    """Std of white noise on the base angular velocity, rad/s."""
+    joint_noise_pos: float = 0.0
+    """Std of white noise on the joint encoders, rad."""
+    joint_noise_vel: float = 0.0
+    """Std of white noise on the joint velocities, rad/s."""
+    def __post_init__(self) -> None:
+        o = "SimConfig"
+        check_choice(o, "base_estimator", self.base_estimator, ("ideal",))
+        for name in ("base_noise_pos", "base_noise_vel", "base_noise_angvel", "joint_noise_pos", "joint_noise_vel"):
+            check_range(o, name, getattr(self, name), 0.0, 1.0)
+
+
+class ClosedLoop:
+    """The robot, its terrain and its controller, stepped one 1 kHz tick at a time."""
+
+    def __init__(self, config: SimConfig, seed: int = 0):
+        self.cfg = config
+        spec = load_mujoco_spec()
+        self.terrain_info = add_terrain(spec, config.terrain, seed)
+        self.model = spec.compile()
+        if abs(self.model.opt.timestep - CONTROL_DT) > 1e-12:
+            raise ValueError(f"MJCF timestep {self.model.opt.timestep} s must equal the control tick {CONTROL_DT} s")
+        self.data = mujoco.MjData(self.model)
+        self.pin_model = load_pinocchio_model()
+        self.bridge = StateBridge(self.model, self.pin_model)
+        self.dyn = CentroidalDynamics(self.pin_model)
+        names = self.bridge.joints.names
+        self.joint_names = names
+        m = self.model
+        self.leg_idx = np.array([names.index(f"{s}_{j}") for s in ("left", "right") for j in LEG_JOINTS])
+        self.pose_idx = np.array([i for i in range(len(names)) if i not in set(self.leg_idx)])
+        self.torque_idx = self.bridge.joints.torque_idx
+        self.tau_limit = np.full(len(names), np.inf)
+        for n in TORQUE_JOINTS:
+            self.tau_limit[names.index(n)] = m.jnt_actfrcrange[m.joint(n).id][1]
+        self.motor_ids = np.array([m.actuator(n).id for n in TORQUE_JOINTS])
+        self.neck_ids = np.array([m.actuator(n).id for n in NECK_JOINTS])
+        self.sens_pos = np.array([m.sensor_adr[m.sensor(f"{n}_pos").id] for n in names])
+        self.sens_vel = np.array([m.sensor_adr[m.sensor(f"{n}_vel").id] for n in names])
+        self.sens_ft = [
+            (m.sensor_adr[m.sensor(f"{s}_ankle_force").id], m.sensor_adr[m.sensor(f"{s}_ankle_torque").id])
+            for s in ("left", "right")
+        ]
+        self.ft_site_ids = np.array([m.site(s).id for s in ANKLE_FT_SITES])
+        self.sole_site_ids = np.array([m.site(s).id for s in FOOT_SITES])
+        self.torso_id = m.body("torso").id
+        self.pelvis_id = m.body("pelvis").id
+        self.foot_body_ids = np.array([m.site_bodyid[i] for i in self.sole_site_ids])
+        self.foot_mass = np.array([m.body_subtreemass[b] for b in self.foot_body_ids])
+        self.q = np.zeros(self.pin_model.nq)
+        self.v = np.zeros(self.pin_model.nv)
+        self.ft_wrench = np.zeros((2, 6))
+        self.f_grf_d: np.ndarray | None = None
+        self.wbc: WholeBodyController | None = None
+        self.reference: WalkingReference | None = None
+        self.last_controller_us = 0.0
+        self.reset(seed)
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seed: int = 0) -> None:
+        """Standing keyframe, a fresh reference from the current CoM and feet, a fresh controller."""
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, m.key("stand").id)
+        mujoco.mj_forward(m, d)
+        self.rng = np.random.default_rng(seed)
+        self.tick_count = 0
+        self.read_state()
+        self.dyn.update(self.q, self.v)
+        q_pose_ref = self.q[7:][self.pose_idx]
+        self.wbc = WholeBodyController(
+            self.cfg.wbc, self.dyn, self.leg_idx, self.pose_idx, q_pose_ref, self.tau_limit
+        )
+        self.wbc.R_waist_ref[:] = np.eye(3)
+        self.neck_ref = self.q[7:][self.bridge.joints.neck_idx].copy()
+        self.reference = WalkingReference.from_state(
+            self.cfg.gait, self.dyn.x_c, self.dyn.p_feet, np.array([yaw_of(R) for R in self.dyn.R_feet])
+        )
+        self.sample = self.reference.sample(0.0)
+        self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
+        self.diverged = False
+
+    @property
+    def t(self) -> float:
+        """Simulated time since reset, s."""
+        return self.tick_count * CONTROL_DT
+
+    # ------------------------------------------------------------------ sensing
+    def read_state(self) -> None:
+        """Encoders and the ideal base estimator -> pinocchio (q, v); ankle F/T -> ``ft_wrench``."""
+        d, cfg = self.data, self.cfg
+        self.bridge.mj_to_pin(d.qpos, d.qvel, self.q, self.v)
+        s = d.sensordata
+        self.q[7:] = s[self.sens_pos]
+        self.v[6:] = s[self.sens_vel]
+        if cfg.joint_noise_pos > 0:
+            self.q[7:] += self.rng.normal(0.0, cfg.joint_noise_pos, self.q.size - 7)
+        if cfg.joint_noise_vel > 0:
+            self.v[6:] += self.rng.normal(0.0, cfg.joint_noise_vel, self.v.size - 6)
+        if cfg.base_noise_pos > 0:
+            self.q[0:3] += self.rng.normal(0.0, cfg.base_noise_pos, 3)
+        if cfg.base_noise_vel > 0:
+            self.v[0:3] += self.rng.normal(0.0, cfg.base_noise_vel, 3)
+        if cfg.base_noise_angvel > 0:
+            self.v[3:6] += self.rng.normal(0.0, cfg.base_noise_angvel, 3)
+        self._read_ft()
+
+    def _read_ft(self) -> None:
+        """Ankle F/T (force the shank side exerts on the foot, site frame) -> ground reaction wrench
+        on the foot at the sole centre, world frame, neglecting the foot's inertia but not its weight."""
+        d = self.data
+        for i, (fa, ta) in enumerate(self.sens_ft):
+            R = d.site_xmat[self.ft_site_ids[i]].reshape(3, 3)
+            f_ankle = R @ d.sensordata[fa : fa + 3]
+            t_ankle = R @ d.sensordata[ta : ta + 3]
+            # static balance of the foot: f_ground = -f_ankle - m_foot g (MuJoCo's sensor reports the
+            # force on the child in the site frame with the sign of cfrc_int; see tests)
+            f = -f_ankle
+            f[2] += self.foot_mass[i] * 9.81
+            r = d.site_xpos[self.ft_site_ids[i]] - d.site_xpos[self.sole_site_ids[i]]
+            self.ft_wrench[i, 0:3] = f
+            self.ft_wrench[i, 3:6] = -t_ankle - np.cross(r, f_ankle)
+
+    # ------------------------------------------------------------------ the loop
+    def tick(self) -> None:
+        """One 1 kHz control tick followed by one ``mj_step``."""
+        d = self.data
+        t0 = time.perf_counter_ns()
+        self.read_state()
+        self.dyn.update(self.q, self.v)
+        self.reference.sample(self.t, self.sample)
+        out = self.wbc.compute(self.sample, self.q[7:], self.f_grf_d)
+        d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
+        d.ctrl[self.neck_ids] = self.neck_ref
+        self.last_controller_us = (time.perf_counter_ns() - t0) * 1e-3
+        self._apply_pushes()
+        mujoco.mj_step(self.model, d)
+        self.tick_count += 1
+        if not np.isfinite(d.qacc).all() or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+            self.diverged = True
+
+    def _apply_pushes(self) -> None:
+        f = self.data.xfrc_applied[self.torso_id]
+        f[:] = 0.0
+        t = self.t
+        for p in self.cfg.pushes:
+            if p.t <= t < p.t + p.duration:
+                f[0] += p.force[0]
+                f[1] += p.force[1]
+
+    def fell(self) -> bool:
+        """Fallen: the pelvis dropped more than 0.35 m below its start height, or the torso tilted
+        more than 45 degrees, or the simulation diverged."""
+        d = self.data
+        if self.diverged:
+            return True
+        if d.xpos[self.pelvis_id][2] < self.pelvis_z0 - 0.35:
+            return True
+        return d.xmat[self.torso_id][8] < math.cos(math.radians(45.0))
+
+
+def yaw_of(R: np.ndarray) -> float:
+    """Heading (rotation about world z) of a rotation matrix, rad."""
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def run_closed_loop(
+    config: SimConfig, seconds: float, seed: int = 0, frame_callback=None, frame_every: int = 33
+) -> tuple[dict, Recorder, ClosedLoop]:
+    """Run ``seconds`` of closed loop (stopping early on a fall) and return the rollout metrics,
+    the per-tick log and the loop. ``frame_callback(loop)`` is called every ``frame_every`` ticks
+    (video frames)."""
+    check_range("run_closed_loop", "seconds", seconds, 0.0, 3600.0, "s", lo_open=True)
+    loop = ClosedLoop(config, seed)
+    n = int(round(seconds / CONTROL_DT))
+    rec = Recorder(n, len(TORQUE_JOINTS))
+    fall_time = None
+    wall0 = time.perf_counter()
+    for k in range(n):
+        loop.tick()
+        rec.record(loop)
+        if frame_callback is not None and k % frame_every == 0:
+            frame_callback(loop)
+        if loop.fell():
+            fall_time = loop.t
+            break
+    wall = time.perf_counter() - wall0
+    metrics = rollout_metrics(rec, fall_time is not None, fall_time, wall)
+    return metrics, rec, loop
