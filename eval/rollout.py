@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from toro_gym.planning import GaitConfig
+from toro_gym.planning.footsteps import GaitConfig
 from toro_gym.sim import Push, SimConfig, run_closed_loop
 from toro_gym.terrain import TERRAINS, TerrainConfig
 

@@ -26,6 +26,8 @@ from toro_gym.constants import (
     ANKLE_FT_SITES,
     CONTROL_DT,
     FOOT_SITES,
+    LEFT,
+    RIGHT,
     LEG_JOINTS,
     NECK_JOINTS,
     TORQUE_JOINTS,
@@ -33,7 +35,8 @@ from toro_gym.constants import (
 from toro_gym.control.dynamics import CentroidalDynamics
 from toro_gym.control.wbc import WBCConfig, WholeBodyController
 from toro_gym.metrics import Recorder, rollout_metrics
-from toro_gym.planning import GaitConfig, WalkingReference
+from toro_gym.planning.footsteps import FootPose, GaitConfig
+from toro_gym.planning.reference import WalkingReference
 from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
 from toro_gym.terrain import TerrainConfig, add_terrain
 
@@ -152,9 +155,11 @@ class ClosedLoop:
         )
         self.wbc.R_waist_ref[:] = np.eye(3)
         self.neck_ref = self.q[7:][self.bridge.joints.neck_idx].copy()
-        self.reference = WalkingReference.from_state(
-            self.cfg.gait, self.dyn.x_c, self.dyn.p_feet, np.array([yaw_of(R) for R in self.dyn.R_feet])
+        gait = self.cfg.gait if self.cfg.gait is not None else GaitConfig(n_steps=0)
+        left, right = (
+            FootPose.from_arrays(self.dyn.p_feet[i], yaw=yaw_of(self.dyn.R_feet[i])) for i in (LEFT, RIGHT)
         )
+        self.reference = WalkingReference.from_gait(gait, left, right, self.dyn.x_c)
         self.sample = self.reference.sample(0.0)
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
         self.diverged = False

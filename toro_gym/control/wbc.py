@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dgesv  # 3x less call overhead than np.linalg.solve for 12 x 12
 
 from toro_gym._validate import check_range
 from toro_gym.constants import GRAVITY, LEFT, RIGHT
@@ -202,6 +203,7 @@ class WholeBodyController:
         )
         self._nu_d = np.zeros(nv)
         self._nudot_d = np.zeros(nv)
+        self._ff = np.zeros(nv)
         self._rhs = np.zeros((12, 2))
         self._rhs_v = self._rhs[:, 0].reshape(2, 6)
         self._rhs_a = self._rhs[:, 1].reshape(2, 6)
@@ -231,12 +233,14 @@ class WholeBodyController:
         # the CoM columns of a sole Jacobian are (I; 0); omega_c^d = 0 and qdot_pose^d = 0
         rhs_v[:, 0:3] -= ref.com_vel
         rhs_a[:, 0:3] -= ref.com_acc
-        sol = np.linalg.solve(J[:, :, self.leg_cols].reshape(12, 12), self._rhs)
+        _, _, sol, info = dgesv(J[:, :, self.leg_cols].reshape(12, 12), self._rhs)
+        if info != 0:
+            raise FloatingPointError(f"leg Jacobian singular (LAPACK dgesv info {info})")
         nu_d[self.leg_cols] = sol[:, 0]
         nudot_d[self.leg_cols] = sol[:, 1]
 
         # (12), (16): feed-forward
-        ff = dyn.M @ nudot_d + dyn.C @ nu_d
+        ff = dyn.feedforward(nudot_d, nu_d, self._ff)
         w_ff_c = ff[0:6]
         tau = out.tau
         tau[:] = ff[6:]
@@ -249,9 +253,8 @@ class WholeBodyController:
 
         # (24): foot impedance wrenches (the swing task; used by (25) for every foot)
         w_imp = out.w_imp_feet
-        np.subtract(dyn.p_feet, ref.foot_pos, out=w_imp[:, 0:3])
-        w_imp[:, 0:3] *= self.K_f[0:3]
-        w_imp += self.D_f * self._e_twist
+        np.multiply(self.D_f, self._e_twist, out=w_imp)
+        w_imp[:, 0:3] += self.K_f[0:3] * (dyn.p_feet - ref.foot_pos)
         for i in (LEFT, RIGHT):
             Rd = rpy_to_matrix(ref.foot_rpy[i], self._R_foot_d[i])
             w_imp[i, 3:6] += rotation_spring(dyn.R_feet[i], Rd, self.K_f[3:6], self._tmp3)
