@@ -35,12 +35,12 @@ def test_structure_of_M_and_C(dyn):
     for _ in range(10):
         q, v, _ = random_state(dyn.model, rng)
         dyn.update(q, v)
-        np.testing.assert_allclose(dyn.M[0:3, 0:3], TOTAL_MASS * np.eye(3), atol=1e-9)
-        np.testing.assert_allclose(dyn.M[0:3, 3:], 0.0, atol=1e-9)
-        np.testing.assert_allclose(dyn.M, dyn.M.T, atol=1e-9)
-        scale = np.abs(dyn.C).max()
-        np.testing.assert_allclose(dyn.C[0:3, :], 0.0, atol=1e-9 * scale)
-        np.testing.assert_allclose(dyn.C[:, 0:3], 0.0, atol=1e-9 * scale)
+        np.testing.assert_allclose(dyn.mass_matrix()[0:3, 0:3], TOTAL_MASS * np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(dyn.mass_matrix()[0:3, 3:], 0.0, atol=1e-9)
+        np.testing.assert_allclose(dyn.mass_matrix(), dyn.mass_matrix().T, atol=1e-9)
+        scale = np.abs(dyn.coriolis_matrix()).max()
+        np.testing.assert_allclose(dyn.coriolis_matrix()[0:3, :], 0.0, atol=1e-9 * scale)
+        np.testing.assert_allclose(dyn.coriolis_matrix()[:, 0:3], 0.0, atol=1e-9 * scale)
 
 
 def test_equations_of_motion_match_rnea(dyn):
@@ -53,7 +53,7 @@ def test_equations_of_motion_match_rnea(dyn):
         tau = pin.rnea(model, data, q, v, a)
         T, Tinv = transforms(dyn)
         nu_dot = T @ a + np.concatenate([dyn.Tdot @ v, np.zeros(dyn.nv - 6)])
-        lhs = dyn.M @ nu_dot + dyn.C @ dyn.nu
+        lhs = dyn.mass_matrix() @ nu_dot + dyn.coriolis_matrix() @ dyn.nu
         lhs[2] += TOTAL_MASS * GRAVITY
         np.testing.assert_allclose(lhs, Tinv.T @ tau, rtol=1e-8, atol=1e-8 * np.abs(tau).max())
         np.testing.assert_allclose(dyn.nu, T @ v, atol=1e-10)
@@ -66,12 +66,12 @@ def test_Mdot_minus_2C_is_skew(dyn):
     for _ in range(5):
         q, v, _ = random_state(dyn.model, rng)
         dyn.update(pin.integrate(dyn.model, q, v * h), v)
-        M_plus = dyn.M.copy()
+        M_plus = dyn.mass_matrix().copy()
         dyn.update(pin.integrate(dyn.model, q, -v * h), v)
-        M_minus = dyn.M.copy()
+        M_minus = dyn.mass_matrix().copy()
         dyn.update(q, v)
         Mdot = (M_plus - M_minus) / (2 * h)
-        S = Mdot - 2 * dyn.C
+        S = Mdot - 2 * dyn.coriolis_matrix()
         np.testing.assert_allclose(S, -S.T, atol=1e-5 * np.abs(Mdot).max())
 
 
@@ -93,3 +93,15 @@ def test_foot_jacobians_and_drift(dyn):
             np.testing.assert_allclose(dyn.nu_feet[i], twist, atol=1e-9)
             np.testing.assert_allclose(dyn.J_feet[i] @ nu_dot + dyn.Jdot_nu_feet[i], acc, atol=1e-8)
             np.testing.assert_allclose(dyn.p_feet[i], data.oMf[fid].translation, atol=1e-12)
+
+
+def test_feedforward_equals_matrix_products(dyn):
+    """The hot-path products equal M nudot + C nu with the explicit CoM-coordinate matrices."""
+    rng = np.random.default_rng(5)
+    out = np.zeros(dyn.nv)
+    for _ in range(5):
+        q, v, _ = random_state(dyn.model, rng)
+        dyn.update(q, v)
+        nudot_d, nu_d = rng.normal(size=dyn.nv), rng.normal(size=dyn.nv)
+        expected = dyn.mass_matrix() @ nudot_d + dyn.coriolis_matrix() @ nu_d
+        np.testing.assert_allclose(dyn.feedforward(nudot_d, nu_d, out), expected, rtol=1e-9, atol=1e-9)

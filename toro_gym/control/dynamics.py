@@ -35,7 +35,9 @@ class CentroidalDynamics:
     - ``x_c``, ``xd_c`` (3,): CoM position and velocity, world.
     - ``R_c`` (3, 3): waist (pelvis) orientation, world; ``omega_c`` (3,) its angular velocity, world.
     - ``nu`` (nv,): ``(xd_c, omega_c, qdot)``.
-    - ``M``, ``C`` (nv, nv): inertia and Coriolis matrices in CoM coordinates.
+    - ``M_pin`` (nv, nv): pinocchio's (symmetric) inertia matrix; the CoM-coordinate matrices are
+      :meth:`mass_matrix` / :meth:`coriolis_matrix` (for analysis and tests), while the hot path
+      only needs their products with the reference velocities, :meth:`feedforward`.
     - ``p_feet`` (2, 3), ``R_feet`` (2, 3, 3): sole-centre positions and orientations, world.
     - ``J_feet`` (2, 6, nv): sole Jacobians (linear; angular), world-aligned, w.r.t. ``nu``.
     - ``nu_feet`` (2, 6): sole twists (linear; angular velocity), world.
@@ -58,8 +60,6 @@ class CentroidalDynamics:
         self.R_c = np.eye(3)
         self.omega_c = np.zeros(3)
         self.nu = np.zeros(nv)
-        self.M = np.zeros((nv, nv))
-        self.C = np.zeros((nv, nv))
         self.p_feet = np.zeros((2, 3))
         self.R_feet = np.zeros((2, 3, 3))
         self.J_feet = np.zeros((2, 6, nv))
@@ -69,9 +69,10 @@ class CentroidalDynamics:
         self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
         self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
         self._zero_a = np.zeros(nv)
-        self._MTi = np.zeros((nv, nv))
-        self._X = np.zeros((nv, nv))
-        self._Msym = np.zeros((nv, nv))
+        self.M_pin = np.zeros((nv, nv))
+        self._y = np.zeros(nv)
+        self._ya = np.zeros(nv)
+        self._z = np.zeros(nv)
         self._lower = np.tril_indices(nv, -1)
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -104,21 +105,9 @@ class CentroidalDynamics:
         self.Tdot[3:6] = 0.0
         self.Tdot[3:6, 3:6] = R @ pin.skew(v[3:6])
 
-        M = self._Msym  # pinocchio fills the upper triangle only
+        M = self.M_pin  # pinocchio fills the upper triangle only
         M[:] = data.M
         M[self._lower] = M.T[self._lower]
-        MTi = self._MTi
-        np.matmul(M[:, 0:6], D, out=MTi)
-        MTi += M  # M T^-1
-        self.M[:] = MTi
-        self.M += D.T @ MTi[0:6]  # T^-T (M T^-1)
-        # C_nu = T^-T (C - M T^-1 Tdot) T^-1
-        X = self._X
-        np.matmul(MTi[:, 0:6], self.Tdot, out=X)
-        np.subtract(data.C, X, out=X)
-        Y = X + X[:, 0:6] @ D
-        self.C[:] = Y
-        self.C += D.T @ Y[0:6]
 
         # feet: placements, Jacobians in CoM coordinates, twists and drifts
         pin.updateFramePlacements(model, data)
@@ -136,3 +125,43 @@ class CentroidalDynamics:
             # Jdot_nu nu = Jdot v - J_nu Tdot v, and Tdot v = (acom_drift, 0, 0)
             self.Jdot_nu_feet[i] = a
             self.Jdot_nu_feet[i, 0:3] -= acom_drift
+
+    # ------------------------------------------------------------------ CoM-coordinate products
+    def _Tinv(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """out = T^-1 x."""
+        np.copyto(out, x)
+        out[0:6] += self.Delta @ x
+        return out
+
+    def _TinvT(self, x: np.ndarray) -> np.ndarray:
+        """x <- T^-T x (in place)."""
+        x += self.Delta[0:6].T @ x[0:6]
+        return x
+
+    def feedforward(self, nudot_d: np.ndarray, nu_d: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out = M nudot_d + C nu_d`` in CoM coordinates (eqs. (12) and (16) stacked), computed as
+        ``T^-T (M_pin (T^-1 nudot_d - T^-1 Tdot T^-1 nu_d) + C_pin T^-1 nu_d)`` without forming the
+        transformed matrices."""
+        y = self._Tinv(nu_d, self._y)
+        ya = self._Tinv(nudot_d, self._ya)
+        z = self._z
+        z[:] = 0.0
+        z[0:6] = self.Tdot @ y
+        ya -= self._Tinv(z, z)
+        np.matmul(self.M_pin, ya, out=out)
+        out += self.data.C @ y
+        return self._TinvT(out)
+
+    def mass_matrix(self) -> np.ndarray:
+        """M in CoM coordinates, ``T^-T M_pin T^-1`` (a new array; not for the hot path)."""
+        Tinv = np.eye(self.nv)
+        Tinv[0:6] += self.Delta
+        return Tinv.T @ self.M_pin @ Tinv
+
+    def coriolis_matrix(self) -> np.ndarray:
+        """C in CoM coordinates, ``T^-T (C_pin - M_pin T^-1 Tdot) T^-1`` (a new array)."""
+        Tinv = np.eye(self.nv)
+        Tinv[0:6] += self.Delta
+        Tdot = np.zeros((self.nv, self.nv))
+        Tdot[0:6] = self.Tdot
+        return Tinv.T @ (self.data.C - self.M_pin @ Tinv @ Tdot) @ Tinv
