@@ -178,7 +178,8 @@ class ContactQP:
     the backend did not report an optimum; the returned wrenches are then the always-feasible
     fallback ``alpha w_0 + (1 - alpha) w_imp`` of the module docstring, with ``w_0`` carrying the
     vertical demand ``b_z`` shared by stance weight, clipped to [f_min, f_max], and no tangential
-    force or torque), ``solve_time_us`` (wall time of the whole call, µs).
+    force or torque), ``solve_time_us`` (wall time of the whole call, µs), ``backend_time_us``
+    (the part spent in the backend; the rest builds H, f and the bounds).
     """
 
     def __init__(self, config: ContactQPConfig | None = None) -> None:
@@ -192,27 +193,25 @@ class ContactQP:
         self._C[10:, 6:] = self._C_foot
         sqrt_qc = np.sqrt(cfg.q_c)
         self._neg_sqrt_qc = -sqrt_qc
-        self._sqrt_qc_torque = sqrt_qc[3:, None, None]
         self._skew_basis = _SKEW_BASIS * np.repeat(sqrt_qc[3:], 3)
-        self._qf = np.tile(cfg.q_f, 2)
-        self._Qf = np.diag(self._qf)
+        self._neg_sqrt_qf = -np.sqrt(np.tile(cfg.q_f, 2)).reshape(2, 2, 3)
         self._box_default = np.stack([self._lo_default, self._hi_default])[:, None, :]
 
-        # A_bar = sqrt(Q_c) G T (6, 12): cost 1/2 |A_bar u - sqrt(Q_c) b|^2 + 1/2 |u - u_d|^2_Qf
-        self._A_bar = np.zeros((6, N_VAR))
-        # [row block (force, torque), row, foot, column block (force, torque), column]
-        A5 = self._A_bar.reshape(2, 3, 2, 2, 3)
-        self._A_torque_torque = A5[1, :, :, 1, :]
-        # per foot (6, 3): sqrt(Q_c) [I3; skew(r_i)] R_i, the force columns of A_bar
-        self._A_force_cols = _view(A5[:, :, :, 0, :].transpose(2, 0, 1, 3), (2, 6, 3))
-        self._M = np.zeros((2, 6, 3))
-        self._M[:, :3, :] = np.diag(sqrt_qc[:3])
-        self._M_skew = _view(self._M[:, 3:, :], (2, 9))
+        # The cost is 1/2 |A_bar u - b_bar|^2 with A_bar = [sqrt(Q_c) G T; sqrt(Q_f)] (18, 12) and
+        # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (kept
+        # negated in b_bar). The (6, 3) block of foot i, column block c (force, torque) of G T is
+        # M[i, c] @ R_i with M[i, 0] = sqrt(Q_c) [I3; skew(r_i)], M[i, 1] = sqrt(Q_c) [0; I3].
+        self._A_bar = np.zeros((6 + N_VAR, N_VAR))
+        self._A_bar[6:] = np.diag(np.sqrt(np.tile(cfg.q_f, 2)))
+        self._A_blocks = self._A_bar[:6].reshape(6, 2, 2, 3).transpose(1, 2, 0, 3)  # [foot, c, row, col]
+        self._M = np.zeros((2, 2, 6, 3))
+        self._M[:, 0, :3, :] = np.diag(sqrt_qc[:3])
+        self._M[:, 1, 3:, :] = np.diag(sqrt_qc[3:])
+        self._M_skew = _view(self._M[:, 0, 3:, :], (2, 9))
         self._H = np.zeros((N_VAR, N_VAR))
         self._f = np.zeros(N_VAR)
-        self._b_bar = np.zeros(6)
-        self._u_d = np.zeros(N_VAR)
-        self._tmp = np.zeros(N_VAR)
+        self._neg_b_bar = np.zeros(6 + N_VAR)
+        self._neg_b_bar_d = self._neg_b_bar[6:].reshape(2, 2, 3)  # -sqrt(Q_f) u_d [foot, f/tau, xyz]
         self._beta = np.zeros(2)
         self._beta_col = self._beta[:, None]
         self._u_imp = np.zeros((2, 6))
@@ -222,12 +221,15 @@ class ContactQP:
         self._blower, self._bupper = self._bounds
         self._box = _view(self._bounds[:, :N_VAR], (2, 2, 6))  # [lower/upper, foot, component]
         self._row_ub = _view(self._bupper[N_VAR:], (2, 10))
-        self._u = np.zeros((2, 6))
+        self._u_imp3 = self._u_imp.reshape(2, 2, 3)
+        self._u_fallback = np.zeros((2, 2, 3))  # [foot, force/torque, xyz]
         self._out = np.zeros((2, 6))
+        self._out3 = self._out.reshape(2, 2, 3)
 
         self.last_status = "not solved"
         self.nonoptimal = False
         self.solve_time_us = 0.0
+        self.backend_time_us = 0.0
         self._backend_solve = getattr(self, f"_setup_{cfg.backend}")()
 
     # ------------------------------------------------- backends: solve(alpha) -> (u or None, status)
@@ -327,35 +329,36 @@ class ContactQP:
 
     # ------------------------------------------------------------------------------ problem data
     def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d) -> None:
-        """Fill H, f and the bounds in place (13 small NumPy calls, no problem-sized allocation)."""
-        # A_bar: blocks sqrt(Q_c) [[R_i, 0], [skew(r_i) R_i, R_i]]; H = A_bar^T A_bar + Q_f
+        """Fill H, f and the bounds in place (12 small NumPy calls, 13 with f_d; no allocation)."""
+        # A_bar: blocks sqrt(Q_c) [[R_i, 0], [skew(r_i) R_i, R_i]] over the constant sqrt(Q_f)
         np.matmul(r_foot_com_world, self._skew_basis, out=self._M_skew)
-        np.matmul(self._M, R_foot_world, out=self._A_force_cols)
-        np.multiply(self._sqrt_qc_torque, R_foot_world.transpose(1, 0, 2), out=self._A_torque_torque)
+        np.matmul(self._M, R_foot_world[:, None], out=self._A_blocks)
         np.matmul(self._A_bar.T, self._A_bar, out=self._H)
-        np.add(self._H, self._Qf, out=self._H)
-        np.multiply(self._neg_sqrt_qc, b, out=self._b_bar)
-        np.matmul(self._b_bar, self._A_bar, out=self._f)
-        if f_d is not None:
+        np.multiply(self._neg_sqrt_qc, b, out=self._neg_b_bar[:6])
+        if f_d is None:
+            self._neg_b_bar_d.fill(0.0)
+        else:
             # v^T R == (R^T v)^T: both 3-vectors of each foot into the foot frame at once
-            np.matmul(f_d.reshape(2, 2, 3), R_foot_world, out=self._u_d.reshape(2, 2, 3))
-            np.multiply(self._qf, self._u_d, out=self._tmp)
-            np.subtract(self._f, self._tmp, out=self._f)
+            np.matmul(f_d.reshape(2, 2, 3), R_foot_world, out=self._neg_b_bar_d)
+            np.multiply(self._neg_sqrt_qf, self._neg_b_bar_d, out=self._neg_b_bar_d)
+        np.matmul(self._neg_b_bar, self._A_bar, out=self._f)
 
         # (25): box alpha lo + beta u_imp <= u <= alpha hi + beta u_imp; rows C u <= max(C beta u_imp, 0)
         np.subtract(1.0, alpha, out=self._beta)
-        np.matmul(w_imp.reshape(2, 2, 3), R_foot_world, out=self._u_imp.reshape(2, 2, 3))
+        np.matmul(w_imp.reshape(2, 2, 3), R_foot_world, out=self._u_imp3)
         np.multiply(self._beta_col, self._u_imp, out=self._beta_u_imp)
         np.matmul(self._beta_u_imp, self._CT_foot, out=self._row_ub)
         np.maximum(self._row_ub, 0.0, out=self._row_ub)
         np.multiply(alpha[:, None], self._box_default, out=self._box)
         np.add(self._box, self._beta_u_imp, out=self._box)
 
-    def _fallback(self, alpha: np.ndarray, b: np.ndarray) -> None:
-        """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` into ``self._u`` (foot frames)."""
+    def _fallback(self, alpha: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` (2, 2, 3), foot frames."""
         share = float(np.clip(b[2] / max(float(alpha.sum()), 1.0), self.config.f_min, self.config.f_max))
-        np.copyto(self._u, self._beta_u_imp)
-        self._u[:, 2] += share * alpha
+        u = self._u_fallback
+        np.copyto(u, self._beta_u_imp.reshape(2, 2, 3))
+        u[:, 0, 2] += share * alpha
+        return u
 
     def solve(
         self,
@@ -378,13 +381,12 @@ class ContactQP:
         """
         t0 = time.perf_counter_ns()
         self._build(r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d)
+        t1 = time.perf_counter_ns()
         x, self.last_status = self._backend_solve(alpha)
+        self.backend_time_us = (time.perf_counter_ns() - t1) * 1e-3
         self.nonoptimal = self.last_status != "optimal"
-        if self.nonoptimal:
-            self._fallback(alpha, b)
-        else:
-            np.copyto(self._u.reshape(N_VAR), x)
+        u = self._fallback(alpha, b) if self.nonoptimal else x.reshape(2, 2, 3)
         # world wrench of each 3-vector: R u == (u^T R^T)^T
-        np.matmul(self._u.reshape(2, 2, 3), R_foot_world.transpose(0, 2, 1), out=self._out.reshape(2, 2, 3))
+        np.matmul(u, R_foot_world.transpose(0, 2, 1), out=self._out3)
         self.solve_time_us = (time.perf_counter_ns() - t0) * 1e-3
         return self._out
