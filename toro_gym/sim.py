@@ -133,6 +133,8 @@ class ClosedLoop:
         self.q = np.zeros(self.pin_model.nq)
         self.v = np.zeros(self.pin_model.nv)
         self.ft_wrench = np.zeros((2, 6))
+        self._r_ft = np.zeros(3)
+        self._rxf = np.zeros(3)
         self.f_grf_d: np.ndarray | None = None
         self.wbc: WholeBodyController | None = None
         self.reference: WalkingReference | None = None
@@ -197,13 +199,14 @@ class ClosedLoop:
             R = d.site_xmat[self.ft_site_ids[i]].reshape(3, 3)
             f_ankle = R @ d.sensordata[fa : fa + 3]
             t_ankle = R @ d.sensordata[ta : ta + 3]
-            # static balance of the foot: f_ground = -f_ankle - m_foot g (MuJoCo's sensor reports the
-            # force on the child in the site frame with the sign of cfrc_int; see tests)
-            f = -f_ankle
-            f[2] += self.foot_mass[i] * 9.81
-            r = d.site_xpos[self.ft_site_ids[i]] - d.site_xpos[self.sole_site_ids[i]]
-            self.ft_wrench[i, 0:3] = f
-            self.ft_wrench[i, 3:6] = -t_ankle - np.cross(r, f_ankle)
+            # static balance of the foot: f_ground = -f_ankle - m_foot g; torque moved to the sole
+            w = self.ft_wrench[i]
+            np.negative(f_ankle, out=w[0:3])
+            w[2] += self.foot_mass[i] * 9.81
+            np.subtract(d.site_xpos[self.ft_site_ids[i]], d.site_xpos[self.sole_site_ids[i]], out=self._r_ft)
+            mujoco.mju_cross(self._rxf, self._r_ft, f_ankle)
+            np.add(t_ankle, self._rxf, out=w[3:6])
+            np.negative(w[3:6], out=w[3:6])
 
     # ------------------------------------------------------------------ the loop
     def tick(self) -> None:

@@ -26,6 +26,8 @@ import pinocchio as pin
 
 from toro_gym.constants import FOOT_SITES, ROOT_BODY
 
+_I3 = np.eye(3)
+
 
 class CentroidalDynamics:
     """Per-tick dynamics quantities in CoM coordinates; call :meth:`update` once per tick.
@@ -96,10 +98,10 @@ class CentroidalDynamics:
         # T^-1 = I + Delta (rows 0:6): xdot part [R^T, -R^T J_w R^T, -R^T J_q], omega part [0, R^T, 0]
         D = self.Delta
         D[:] = 0.0
-        D[0:3, 0:3] = R.T - np.eye(3)
+        np.subtract(R.T, _I3, out=D[0:3, 0:3])
         D[0:3, 3:6] = -R.T @ J_com[:, 3:6] @ R.T
         D[0:3, 6:] = -R.T @ J_com[:, 6:]
-        D[3:6, 3:6] = R.T - np.eye(3)
+        D[3:6, 3:6] = D[0:3, 0:3]
         # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
         self.Tdot[0:3] = data.dAg[0:3] / m
         self.Tdot[3:6] = 0.0

@@ -105,25 +105,26 @@ def rotation_spring(R: np.ndarray, R_d: np.ndarray, k: np.ndarray, out: np.ndarr
     ``-2 R E^T Sigma eps`` with ``E = eta I - [eps]x``; for a small rotation of ``R`` by ``theta``
     past ``R_d`` it is ``+Sigma theta`` (a wrench ``K (x - x^d)`` like the linear springs).
     """
-    Re = R.T @ R_d
-    tr = Re[0, 0] + Re[1, 1] + Re[2, 2]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (R.T @ R_d).ravel().tolist()  # R_err = R^T R_d
+    tr = r00 + r11 + r22
     eta = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
     if eta > 1e-6:
         s = 0.25 / eta
-        ex, ey, ez = (Re[2, 1] - Re[1, 2]) * s, (Re[0, 2] - Re[2, 0]) * s, (Re[1, 0] - Re[0, 1]) * s
+        ex, ey, ez = (r21 - r12) * s, (r02 - r20) * s, (r10 - r01) * s
     else:  # a half turn: the axis from the largest diagonal element
+        Re = R.T @ R_d
         i = int(np.argmax(np.diag(Re)))
         e = [0.0, 0.0, 0.0]
         e[i] = 0.5 * math.sqrt(max(1 + 2 * Re[i, i] - tr, 0.0))
         for j in ((i + 1) % 3, (i + 2) % 3):
             e[j] = (Re[j, i] + Re[i, j]) / (4 * e[i])
         ex, ey, ez = e
-    kx, ky, kz = k[0] * ex, k[1] * ey, k[2] * ez
+    k0, k1, k2 = k
+    kx, ky, kz = k0 * ex, k1 * ey, k2 * ez
     # -2 R E^T (Sigma eps), E^T x = eta x + eps cross x (scalar arithmetic: np.cross costs ~15 us)
-    out[0] = -2.0 * (eta * kx + ey * kz - ez * ky)
-    out[1] = -2.0 * (eta * ky + ez * kx - ex * kz)
-    out[2] = -2.0 * (eta * kz + ex * ky - ey * kx)
-    out[:] = R @ out
+    out[:] = (-2.0 * (eta * kx + ey * kz - ez * ky), -2.0 * (eta * ky + ez * kx - ex * kz),
+              -2.0 * (eta * kz + ex * ky - ey * kx))
+    np.matmul(R, out.copy(), out=out)
     return out
 
 
@@ -284,7 +285,7 @@ class WholeBodyController:
         np.add(f, ws, out=self._w_total)
 
         # (15)/(23): torques
-        tau -= np.einsum("kij,ki->j", J[:, :, 6:], self._w_total)
+        tau -= self._w_total.reshape(12) @ J.reshape(12, -1)[:, 6:]
         q_pose = q_joints[self.pose_idx]
         qd_pose = dyn.nu[self.pose_cols]
         tau[self.pose_idx] -= cfg.k_pose * (q_pose - self.q_pose_ref) + cfg.d_pose * qd_pose
