@@ -98,8 +98,8 @@ class ContactQPConfig:
     0.22 m x 0.12 m sole could resist ``mu * 0.067 m * f_z`` (0.047 m at mu = 0.7), but that
     limit shrinks as tangential force and CoP offset grow (limit surface), which the decoupled
     rows ignore, so the default takes about half of it. ``cop_margin`` (m) shrinks the sole
-    rectangle on every side. ``q_c`` weights the CoM wrench residual ``(f_c, tau_c)`` (1/N^2,
-    1/(N m)^2), ``q_f`` the local foot wrench components ``(f_x, f_y, f_z, tau_x, tau_y, tau_z)``
+    rectangle on every side. ``q_c`` weights the CoM wrench residual ``(f_c, tau_c)`` [N, N m],
+    ``q_f`` the local foot wrench components ``(f_x, f_y, f_z, tau_x, tau_y, tau_z)``
     of both feet; ``min(q_c) / max(q_f)`` must be at least 100 (``Q_c >> Q_f``). ``max_iter``
     caps the active-set / ADMM iterations of daqp and OSQP (quadprog has no cap).
     """
@@ -176,26 +176,25 @@ class ContactQP:
 
     After `solve`: ``last_status`` ("optimal" or the backend's failure), ``nonoptimal`` (True when
     the backend did not report an optimum; the returned wrenches are then the always-feasible
-    fallback ``alpha w_0 + (1 - alpha) w_imp`` of the module docstring, with ``w_0`` carrying the
-    vertical demand ``b_z`` shared by stance weight, clipped to [f_min, f_max], and no tangential
-    force or torque), ``solve_time_us`` (wall time of the whole call, µs), ``backend_time_us``
-    (the part spent in the backend; the rest builds H, f and the bounds).
+    fallback ``alpha w_0 + (1 - alpha) u_imp`` of the module docstring (foot frames), with
+    ``w_0 = (0, 0, f_z0, 0, 0, 0)``, ``f_z0 = b_z / max(alpha_0 + alpha_1, 1)`` clipped to
+    [f_min, f_max]: pinned feet keep ``w_imp``, stance feet carry the vertical demand only),
+    ``solve_time_us`` (wall time of the whole call, µs), ``backend_time_us`` (the part spent in
+    the backend; the rest builds H, f and the bounds).
     """
 
     def __init__(self, config: ContactQPConfig | None = None) -> None:
         self.config = ContactQPConfig() if config is None else config
         cfg = self.config
-        self._lo_default, self._hi_default = cfg.default_box()
-        self._C_foot = cfg.rows()
-        self._CT_foot = np.ascontiguousarray(self._C_foot.T)
+        C_foot = cfg.rows()
+        self._CT_foot = np.ascontiguousarray(C_foot.T)
         self._C = np.zeros((N_ROW, N_VAR))
-        self._C[:10, :6] = self._C_foot
-        self._C[10:, 6:] = self._C_foot
+        self._C[:10, :6] = self._C[10:, 6:] = C_foot
         sqrt_qc = np.sqrt(cfg.q_c)
         self._neg_sqrt_qc = -sqrt_qc
         self._skew_basis = _SKEW_BASIS * np.repeat(sqrt_qc[3:], 3)
         self._neg_sqrt_qf = -np.sqrt(np.tile(cfg.q_f, 2)).reshape(2, 2, 3)
-        self._box_default = np.stack([self._lo_default, self._hi_default])[:, None, :]
+        self._box_default = np.stack(cfg.default_box())[:, None, :]  # [lower/upper, 1, component]
 
         # The cost is 1/2 |A_bar u - b_bar|^2 with A_bar = [sqrt(Q_c) G T; sqrt(Q_f)] (18, 12) and
         # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (kept
