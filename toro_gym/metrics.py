@@ -48,7 +48,7 @@ class Recorder:
         b = loop.wbc.b
         self.t[k] = loop.t
         self.com[k] = dyn.x_c
-        self.com_ref[k] = ref.com_pos
+        self.com_ref[k] = loop.com_ref
         self.dcm[k] = dyn.x_c + b * dyn.xd_c
         self.dcm_ref[k] = ref.dcm
         self.feet[k] = dyn.p_feet

@@ -33,6 +33,8 @@ from toro_gym.constants import (
     TORQUE_JOINTS,
 )
 from toro_gym.control.dynamics import CentroidalDynamics
+from toro_gym.control.mpc import MomentumMPCConfig
+from toro_gym.control.mpc_tracking import MPCTracking
 from toro_gym.control.wbc import WBCConfig, WholeBodyController
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import FootPose, GaitConfig
@@ -73,6 +75,9 @@ class SimConfig:
     gait: GaitConfig | None = None
     """Walking parameters; ``None`` balances in place without stepping."""
     wbc: WBCConfig = field(default_factory=WBCConfig)
+    mpc: MomentumMPCConfig | None = field(default_factory=MomentumMPCConfig)
+    """The momentum MPC in the loop (:mod:`toro_gym.control.mpc_tracking`); ``None`` runs the paper's
+    controller alone (``eval.rollout --no-mpc``)."""
     pushes: tuple[Push, ...] = ()
     base_estimator: str = "ideal"
     """Where the floating-base state comes from: ``"ideal"`` = the simulator's ground truth."""
@@ -135,10 +140,12 @@ class ClosedLoop:
         self.ft_wrench = np.zeros((2, 6))
         self._r_ft = np.zeros(3)
         self._rxf = np.zeros(3)
-        self.f_grf_d: np.ndarray | None = None
         self.wbc: WholeBodyController | None = None
         self.reference: WalkingReference | None = None
         self.last_controller_us = 0.0
+        """Wall time of the last tick's controller (everything but ``mj_step``), µs."""
+        self.last_step_us = 0.0
+        """Wall time of the last tick's ``mj_step``, µs."""
         self.reset(seed)
 
     # ------------------------------------------------------------------ episode
@@ -163,6 +170,10 @@ class ClosedLoop:
         )
         self.reference = WalkingReference.from_gait(gait, left, right, self.dyn.x_c)
         self.sample = self.reference.sample(0.0)
+        self.mpc = MPCTracking(self.cfg.mpc) if self.cfg.mpc is not None else None
+        self.x_momentum = np.zeros(9)
+        self.com_ref = self.sample.com_pos.copy()
+        """The walking reference's CoM position at the last tick (what the metrics compare to)."""
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
         self.diverged = False
 
@@ -191,6 +202,12 @@ class ClosedLoop:
             self.v[3:6] += self.rng.normal(0.0, cfg.base_noise_angvel, 3)
         self._read_ft()
 
+    def measure_momentum(self) -> None:
+        """``x_momentum = (c, l, k)``: CoM, linear momentum, angular momentum about the CoM (world),
+        from the kinematics (pinocchio's centroidal map at the current state)."""
+        self.x_momentum[0:3] = self.dyn.x_c
+        self.x_momentum[3:9] = self.dyn.h_g
+
     def _read_ft(self) -> None:
         """Ankle F/T (force the shank side exerts on the foot, site frame) -> ground reaction wrench
         on the foot at the sole centre, world frame, neglecting the foot's inertia but not its weight."""
@@ -216,12 +233,23 @@ class ClosedLoop:
         self.read_state()
         self.dyn.update(self.q, self.v)
         self.reference.sample(self.t, self.sample)
-        out = self.wbc.compute(self.sample, self.q[7:], self.f_grf_d)
+        self.com_ref[:] = self.sample.com_pos  # the planner's, before the MPC shapes it
+        mpc = self.mpc
+        if mpc is None:
+            out = self.wbc.compute(self.sample, self.q[7:])
+        else:
+            if mpc.due(self.tick_count):
+                self.measure_momentum()
+                mpc.plan(self.t, self.x_momentum, self.reference)
+            mpc.shape_reference(self.t, self.sample)
+            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d, mpc.k_dot_d)
         d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
         d.ctrl[self.neck_ids] = self.neck_ref
         self.last_controller_us = (time.perf_counter_ns() - t0) * 1e-3
         self._apply_pushes()
+        t1 = time.perf_counter_ns()
         mujoco.mj_step(self.model, d)
+        self.last_step_us = (time.perf_counter_ns() - t1) * 1e-3
         self.tick_count += 1
         if not np.isfinite(d.qacc).all() or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
             self.diverged = True

@@ -1,0 +1,101 @@
+"""Performance figures of the whole stack on this machine (medians of many repetitions).
+
+    python -m eval.bench --json out/bench.json [--quick]
+
+Sections: MuJoCo stepping per terrain, the closed-loop controller tick (everything except
+``mj_step``), its parts (dynamics, QP), the walking reference, the contact-QP backends, the
+momentum MPC and Kalman filter, and the closed loop's real-time factor on one core. Performance is
+measured here, never in timed tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.sim import ClosedLoop, SimConfig
+from toro_gym.terrain import TerrainConfig
+
+
+def _median_us(fn, n: int) -> tuple[float, float]:
+    ts = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter_ns()
+        fn()
+        ts[i] = time.perf_counter_ns() - t0
+    return float(np.median(ts) * 1e-3), float(np.percentile(ts, 99) * 1e-3)
+
+
+def mj_step_figures(ticks: int) -> dict[str, float]:
+    """``mj_step`` per 1 ms tick with the controller in the loop (the robot standing), per terrain."""
+    out = {}
+    for name in ("flat", "mattress"):
+        loop = ClosedLoop(SimConfig(terrain=TerrainConfig.default(name)), seed=0)
+        ts = np.empty(ticks)
+        for k in range(ticks):
+            loop.tick()
+            ts[k] = loop.last_step_us
+        out[f"mj_step_us_median_{name}"] = float(np.median(ts))
+    out["mj_step_us_median"] = out["mj_step_us_median_flat"]
+    return out
+
+
+def controller_figures(seconds: float) -> dict[str, float]:
+    """The closed loop walking on flat ground (0.15 m steps, 0.7/0.3 s): controller tick (all but
+    ``mj_step``), its dynamics and QP parts, and simulated seconds per wall second on one core."""
+    gait = GaitConfig(step_length=0.15, n_steps=max(2, int(seconds) - 2), t_ss=0.7, t_ds=0.3)
+    loop = ClosedLoop(SimConfig(gait=gait), seed=0)
+    n = int(seconds * 1000)
+    ctrl = np.empty(n)
+    qp = np.empty(n)
+    t0 = time.perf_counter()
+    for k in range(n):
+        loop.tick()
+        ctrl[k] = loop.last_controller_us
+        qp[k] = loop.wbc.qp.solve_time_us
+    wall = time.perf_counter() - t0
+    dyn_us, _ = _median_us(lambda: loop.dyn.update(loop.q, loop.v), 2000)
+    return {
+        "controller_us_median": float(np.median(ctrl)),
+        "controller_us_p99": float(np.percentile(ctrl, 99)),
+        "qp_us_median": float(np.median(qp)),
+        "dynamics_us_median": dyn_us,
+        "rtf_flat": seconds / wall,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
+    args = p.parse_args(argv)
+    ticks, seconds = (500, 3.0) if args.quick else (5000, 12.0)
+    figures: dict[str, float | str] = {
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpu, "
+        f"python {platform.python_version()}"
+    }
+    figures.update(mj_step_figures(ticks))
+    figures.update(controller_figures(seconds))
+    from eval.bench_qp import qp_figures
+
+    figures.update({f"qp_{k}": v for k, v in qp_figures(reps=300 if args.quick else 3000).items()})
+    for name, module in (("planning", "eval.bench_planning"), ("mpc", "eval.bench_mpc")):
+        mod = __import__(module, fromlist=["x"])
+        figures.update(getattr(mod, f"{name}_figures")())
+    text = json.dumps(figures, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,99 @@
+"""The momentum MPC inside the 1 kHz loop: it turns the walking reference into centroidal references
+for the whole-body controller.
+
+Every ``MomentumMPCConfig.dt`` the MPC (:mod:`toro_gym.control.mpc`) is solved from the current
+momentum state ``x = (c, l, k)`` over the next ``N`` stages of the walking reference:
+
+- CoP reference: the VRP's horizontal position. With zero angular momentum rate the CoP of a
+  DCM/VRP walk is the VRP's ground projection (the VRP is the CMP lifted by Delta z), so the
+  seed's CoP-tracking MPC and the paper's DCM planner share one reference.
+- state reference: ``c = x_c^d``, ``l = m xdot_c^d``, ``k = 0``; feet and contacts per stage from
+  the plan.
+
+Between solves the first stage's wrench is held and the momentum is integrated exactly
+(piecewise-constant wrench), and the whole-body controller receives, as the issue allows
+("f_grf^d in the QP (14), and/or ... the momentum references of the CoM task"), **both**:
+
+1. the CoM task references of (9) and (12) — ``x_c^d``, ``xdot_c^d`` from the integrated plan and
+   ``xddot_c^d = sum F / m + g`` — so the MPC's CoP/CoM/momentum trade-off shapes the CoM motion;
+2. ``k_dot_d``, the planned rate of angular momentum about the CoM, added to the rotational rows of
+   the CoM feed-forward wrench ``w_ff_c`` (12), so the MPC can use angular momentum to move the CoP
+   as the seed finds it does;
+3. ``f_grf^d`` of (14), the planned foot wrenches: the QP's regularization target, which decides
+   the split of the CoM wrench between the feet and the CoP under each foot.
+
+Why not f_grf^d alone: with ``Q_c >> Q_f`` (the paper's choice) the QP only uses ``f_grf^d`` in the
+null space of the CoM wrench, so the MPC weights would change the foot wrench split and nothing
+else; the env's action scales those weights, so they must reach the CoM motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from toro_gym.constants import CONTROL_DT
+from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig, u_to_wrenches
+
+
+class MPCTracking:
+    """Runs a :class:`MomentumMPC` every ``config.dt`` along a walking reference."""
+
+    def __init__(self, config: MomentumMPCConfig):
+        self.mpc = MomentumMPC(config)
+        self.cfg = config
+        self.m = config.mass
+        self.g = np.array([0.0, 0.0, -config.gravity])
+        self.every = max(1, round(config.dt / CONTROL_DT))
+        n = config.horizon
+        self._stage = np.arange(n) * config.dt
+        self.f_grf_d = np.zeros((2, 6))
+        """(2, 6) first-stage planned foot wrenches, world (LEFT, RIGHT)."""
+        self.k_dot_d = np.zeros(3)
+        """Planned rate of angular momentum about the CoM, N m."""
+        self.x_plan = np.zeros(9)
+        """Momentum state (c, l, k) at the last solve (the measured one)."""
+        self.t_plan = 0.0
+        self._force = np.zeros(3)
+        self._cop_ref = np.zeros((n, 2))
+        self._x_ref = np.zeros((n, 9))
+        self.solves = 0
+
+    def due(self, tick: int) -> bool:
+        """True on the ticks where a new plan is computed."""
+        return tick % self.every == 0
+
+    def plan(self, t: float, x0: np.ndarray, reference) -> None:
+        """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
+        (a :class:`~toro_gym.planning.reference.WalkingReference`)."""
+        dt = self.cfg.dt
+        ends = reference.sample_many(t + self._stage + dt)  # targets at the end of each stage
+        starts = reference.sample_many(t + self._stage)  # feet and contacts over each stage
+        self._cop_ref[:] = ends["vrp"][:, 0:2]
+        self._x_ref[:, 0:3] = ends["com_pos"]
+        self._x_ref[:, 3:6] = self.m * ends["com_vel"]
+        self._x_ref[:, 6:9] = 0.0
+        contact = starts["contact"]
+        lone = ~contact.any(axis=1)
+        if lone.any():  # no flight phases in a walk; guard against a planner edge
+            contact = contact.copy()
+            contact[lone] = True
+        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, starts["foot_pos"], contact)
+        self.f_grf_d[:] = u_to_wrenches(u[0])
+        f, tau = self.f_grf_d[:, 0:3], self.f_grf_d[:, 3:6]
+        self._force[:] = f.sum(axis=0)
+        r = starts["foot_pos"][0] - x0[0:3]
+        self.k_dot_d[:] = np.cross(r, f).sum(axis=0) + tau.sum(axis=0)
+        self.x_plan[:] = x0
+        self.t_plan = t
+        self.solves += 1
+
+    def shape_reference(self, t: float, sample) -> None:
+        """Overwrite the CoM references of ``sample`` with the plan integrated to time ``t``
+        (the first stage's wrench held: exact for the momentum dynamics)."""
+        tau = t - self.t_plan
+        a = self._force / self.m + self.g
+        c0, l0 = self.x_plan[0:3], self.x_plan[3:6]
+        v0 = l0 / self.m
+        sample.com_pos[:] = c0 + v0 * tau + 0.5 * a * tau * tau
+        sample.com_vel[:] = v0 + a * tau
+        sample.com_acc[:] = a
