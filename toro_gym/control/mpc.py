@@ -212,7 +212,8 @@ def wrenches_for_cop(
     t = t / np.maximum(np.einsum("...i,...i", d, d), 1e-12)
     w_right = np.where(contact[..., LEFT], np.where(contact[..., RIGHT], np.clip(t, 0.0, 1.0), 0.0), 1.0)
     w = np.stack([1.0 - w_right, w_right], axis=-1)  # (..., 2), LEFT, RIGHT
-    r = np.concatenate([np.broadcast_to(cop, (*shape, 2)), support_height(p_feet, contact)[..., None]], -1)
+    h = np.broadcast_to(support_height(p_feet, contact), shape)
+    r = np.concatenate([np.broadcast_to(cop, (*shape, 2)), h[..., None]], axis=-1)
     tau_total = -_cross(np.einsum("...i,...ij->...j", w, p_feet) - r, force)
     wrenches = np.empty((*shape, 2, 6))
     wrenches[..., :3] = w[..., None] * force[..., None, :]
@@ -229,6 +230,26 @@ def nominal_wrenches(
 ) -> np.ndarray:
     """Static nominal inputs ``u_bar`` (..., 12): the robot's weight carried with the CoP at ``cop``."""
     return wrenches_for_cop(np.array([0.0, 0.0, mass * gravity]), cop, p_feet, contact)
+
+
+def reference_wrenches(
+    x_ref: np.ndarray,
+    cop_ref: np.ndarray,
+    p_feet: np.ndarray,
+    contact: np.ndarray,
+    dt: float,
+    mass: float = TOTAL_MASS,
+    gravity: float = GRAVITY,
+) -> np.ndarray:
+    """Inputs ``u_bar`` (N, 12) that realize a reference: total force ``l_dot_ref - m g`` from the
+    differences of ``x_ref``'s linear momentum (stage 0 reuses stage 1's), CoP at ``cop_ref``, no
+    moment about the CoP (:func:`wrenches_for_cop`). Arrays as in :meth:`MomentumMPC.solve`."""
+    l_ref = x_ref[:, 3:6]
+    force = np.empty_like(l_ref)
+    force[1:] = (l_ref[1:] - l_ref[:-1]) / dt
+    force[0] = force[1] if len(force) > 1 else 0.0
+    force -= mass * _gravity_vec(gravity)
+    return wrenches_for_cop(force, cop_ref, p_feet, contact)
 
 
 def _linearize_masked(
@@ -306,20 +327,22 @@ def discretize(
 class MomentumMPCConfig:
     """Momentum MPC settings. Weights are absolute, in SI: the cost of one stage is
     ``w_cop |dCoP|^2 + w_com |dc|^2 + w_linmom |dl|^2 + w_angmom |dk|^2 + w_effort (|dF|^2 +
-    torque_effort_ratio |dtau|^2)`` (halved); the defaults make 1 mm of CoP error, 1 cm of CoM
-    error, 1 kg m/s, 1 N m s, 100 N and 10 N m cost about the same."""
+    torque_effort_ratio |dtau|^2)`` (halved); the defaults make 1 cm of CoP or CoM error, 1 kg m/s,
+    0.3 N m s, 100 N and 10 N m cost about the same (a receding-horizon test recovers a push with
+    them; a CoP weight much above the state weights makes the angular momentum carry the state
+    feedback and diverge, the seed's observation)."""
 
     horizon: int = 20
     """N, stages."""
     dt: float = 0.02
     """The MPC's own interval, s."""
-    w_cop: float = 1e6
+    w_cop: float = 1e4
     """Q_y, 1/m^2."""
     w_com: float = 1e4
     """Q_x on c, 1/m^2."""
     w_linmom: float = 1.0
     """Q_x on l, 1/(kg m/s)^2."""
-    w_angmom: float = 1.0
+    w_angmom: float = 10.0
     """Q_x on k, 1/(N m s)^2."""
     w_effort: float = 1e-4
     """R on the forces (deviation from u_bar), 1/N^2."""
@@ -469,7 +492,7 @@ class MomentumMPC:
             if arr.shape != shape:
                 raise ValueError(f"MomentumMPC.solve: {name} has shape {arr.shape}, expected {shape}")
         if u_bar is None:
-            u_bar = nominal_wrenches(p_feet, contact, cop_ref, cfg.mass, cfg.gravity)
+            u_bar = reference_wrenches(x_ref, cop_ref, p_feet, contact, cfg.dt, cfg.mass, cfg.gravity)
         else:
             u_bar = np.asarray(u_bar, dtype=float)
             if u_bar.shape != (n, N_U):
@@ -506,7 +529,7 @@ class MomentumMPC:
 
         ``x0`` (9,) current state; ``cop_ref`` (N, 2) m; ``x_ref`` (N, 9); ``p_feet`` (N, 2, 3) sole
         centres, world, LEFT=0/RIGHT=1; ``contact`` (N, 2) bool; ``u_bar`` (N, 12) nominal inputs
-        (default: :func:`nominal_wrenches` at ``cop_ref``). Timing: see the module docstring."""
+        (default: :func:`reference_wrenches`). Timing: see the module docstring."""
         pr = self._prepare(x0, cop_ref, x_ref, p_feet, contact, u_bar)
         n = self.config.horizon
         J_y, J_x, W, M, Kfull = self._J_y, self._J_x, self._W, self._M, self._Kfull
