@@ -1,0 +1,461 @@
+"""Property tests of the composed walking reference (hypothesis: random plans, start states, timings).
+
+Checked: the DCM/VRP identities (1)-(3); a C^2 CoM (no acceleration steps at 1 kHz, none at any
+VRP knot); start and end at rest; the terminal DCM constraint; a VRP stationary over the stance
+foot in single support and linear in double support; swing boundary conditions; contact
+weights; and continuity through replanning.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toro_gym.constants import FEET, LEFT, RIGHT
+from toro_gym.planning import DS, SS, FootPose, FootstepPlan, GaitConfig, ReferenceSample, WalkingReference
+from toro_gym.planning.swing import rpy_matrix
+
+DT = 0.001
+EXAMPLES = int(os.environ.get("PLANNING_EXAMPLES", "25"))
+"""Hypothesis examples per property (raise it for a soak run: PLANNING_EXAMPLES=500)."""
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+# ---------------------------------------------------------------------------- strategies
+@st.composite
+def gaits(draw, max_steps: int = 6, min_steps: int = 0) -> GaitConfig:
+    return GaitConfig(
+        step_length=draw(st.floats(-0.3, 0.5)),
+        step_width=draw(st.floats(0.12, 0.4)),
+        n_steps=draw(st.integers(min_steps, max_steps)),
+        t_ss=draw(st.floats(0.2, 1.5)),
+        t_ds=draw(st.floats(0.1, 0.8)),
+        t_init=draw(st.floats(0.4, 1.5)),
+        t_final=draw(st.floats(0.4, 1.5)),
+        first_swing=draw(st.sampled_from(FEET)),
+        yaw_per_step=draw(st.floats(-0.4, 0.4)),
+        step_height=draw(st.floats(0.0, 0.2)),
+        com_height=draw(st.floats(0.6, 1.1)),
+        t_a=draw(st.one_of(st.just(0.0), st.floats(0.005, 0.1))),
+        swing_apex=draw(st.floats(0.3, 0.7)),
+    )
+
+
+@st.composite
+def references(draw, max_steps: int = 6, min_steps: int = 0) -> WalkingReference:
+    """A reference for a random gait, from feet and CoM perturbed off the nominal stance."""
+    cfg = draw(gaits(max_steps=max_steps, min_steps=min_steps))
+    off = st.floats(-0.02, 0.02)
+    yaw0 = draw(st.floats(-math.pi, math.pi))
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    half = 0.5 * cfg.step_width
+    z = draw(st.floats(-0.05, 0.05))
+    left = FootPose(
+        -s * half + draw(off), c * half + draw(off), z, 0.0, 0.0, yaw0 + draw(st.floats(-0.2, 0.2))
+    )
+    right = FootPose(
+        s * half + draw(off), -c * half + draw(off), z, 0.0, 0.0, yaw0 + draw(st.floats(-0.2, 0.2))
+    )
+    com = [
+        c * draw(off) - s * draw(off),
+        s * draw(off) + c * draw(off),
+        z + cfg.com_height + draw(st.floats(-0.03, 0.03)),
+    ]
+    return WalkingReference.from_gait(cfg, left, right, com)
+
+
+def grid(ref: WalkingReference, dt: float = DT) -> dict[str, np.ndarray]:
+    return ref.sample_many(np.arange(0.0, ref.duration + 0.5 * dt, dt))
+
+
+def integrates(x: np.ndarray, xd: np.ndarray, dt: float = DT) -> None:
+    """``x`` is the integral of ``xd`` on the grid: trapezoid error within half a tick's change."""
+    err = np.abs(np.diff(x, axis=0) - 0.5 * dt * (xd[1:] + xd[:-1])).max(initial=0.0)
+    assert err <= 0.5 * dt * np.abs(np.diff(xd, axis=0)).max(initial=0.0) + 1e-12
+
+
+def assert_c2(d: dict[str, np.ndarray], ref: WalkingReference, dt: float = DT) -> None:
+    """No steps in the CoM acceleration: tick-to-tick changes stay within the jerk bound.
+
+    The jerk is (xdot - vdot)/b^2, so |da| <= dt (max|xdot| + max|vdot|)/b^2 between ticks; a
+    step of the acceleration (a VRP jump) would exceed it. Velocity and position must also be
+    the integrals of acceleration and velocity (trapezoid rule at the tick).
+    """
+    b = ref.b
+    kt, kv = ref.vrp_knots
+    vdot = np.abs(np.diff(kv, axis=0) / np.diff(kt)[:, None]).max(initial=0.0)
+    # no near-jump of the VRP hidden in a tiny segment (nominal slopes are a few m/s at most)
+    assert vdot < 50.0, vdot
+    jerk = (np.abs(d["com_vel"]).max() + vdot) / b**2
+    da = np.abs(np.diff(d["com_acc"], axis=0)).max(initial=0.0)
+    assert da <= 1.01 * jerk * dt + 1e-12, (da, jerk * dt)
+    integrates(d["com_pos"], d["com_vel"], dt)
+    integrates(d["com_vel"], d["com_acc"], dt)
+    integrates(d["dcm"], d["dcm_vel"], dt)
+
+
+def knot_jumps(ref: WalkingReference, eps: float = 1e-9) -> dict[str, float]:
+    """Largest change of each CoM quantity across +-eps around every VRP knot."""
+    out = {k: 0.0 for k in ("com_pos", "com_vel", "com_acc", "dcm", "vrp")}
+    for t in ref.vrp_knots[0][1:-1]:
+        a, b = ref.sample(t - eps), ref.sample(t + eps)
+        for k in out:
+            out[k] = max(out[k], float(np.abs(getattr(b, k) - getattr(a, k)).max()))
+    return out
+
+
+# ---------------------------------------------------------------------------- DCM / CoM
+@SETTINGS
+@given(references(), st.lists(st.floats(-0.5, 1.5), min_size=5, max_size=20))
+def test_dcm_vrp_identities(ref: WalkingReference, fractions: list[float]) -> None:
+    b = ref.b
+    for f in fractions:
+        s = ref.sample(f * ref.duration)
+        np.testing.assert_allclose(s.dcm, s.com_pos + b * s.com_vel, atol=1e-12)  # (1)
+        np.testing.assert_allclose(s.vrp, s.com_pos - b * b * s.com_acc, atol=1e-12)  # (2)
+        np.testing.assert_allclose(s.vrp, s.dcm - b * s.dcm_vel, atol=1e-12)  # (3)
+
+
+@SETTINGS
+@given(references())
+def test_com_is_c2_at_the_sampling_rate_and_at_knots(ref: WalkingReference) -> None:
+    assert_c2(grid(ref), ref)
+    jumps = knot_jumps(ref)
+    # over 2 ns every quantity moves by at most ~rate * 2e-9; a step would be >> 1e-6
+    assert jumps["com_pos"] < 1e-8 and jumps["com_vel"] < 1e-7 and jumps["com_acc"] < 1e-6
+    assert jumps["dcm"] < 1e-7 and jumps["vrp"] < 1e-7
+
+
+@SETTINGS
+@given(references())
+def test_starts_at_rest_at_the_given_com(ref: WalkingReference) -> None:
+    x0 = ref.com_init
+    for t in (0.0, -1.0):
+        s = ref.sample(t)
+        np.testing.assert_allclose(s.com_pos, x0, atol=1e-12)
+        np.testing.assert_allclose(s.dcm, x0, atol=1e-12)
+        np.testing.assert_allclose(s.vrp, x0, atol=1e-12)
+        np.testing.assert_allclose(s.com_vel, 0.0, atol=1e-12)
+        np.testing.assert_allclose(s.com_acc, 0.0, atol=1e-12)
+        np.testing.assert_allclose(s.dcm_vel, 0.0, atol=1e-12)
+        assert s.contact.all() and np.all(s.contact_weight == 1.0)
+    # the standing-to-walking waypoint sits strictly inside the initial double support
+    kt, _ = ref.vrp_knots
+    if ref.footsteps:
+        assert np.any((kt > 0.0) & (kt < ref.config.t_init))
+
+
+@SETTINGS
+@given(references())
+def test_final_dcm_is_the_final_vrp_waypoint_and_ends_at_rest(ref: WalkingReference) -> None:
+    kt, kv = ref.vrp_knots
+    assert kt[-1] == pytest.approx(ref.duration)
+    vf = kv[-1]
+    if ref.footsteps:
+        fl, fr = ref.plan.final
+        np.testing.assert_allclose(vf[:2], [0.5 * (fl.x + fr.x), 0.5 * (fl.y + fr.y)], atol=1e-12)
+    for t in (ref.duration, ref.duration + 3.0):
+        s = ref.sample(t)
+        np.testing.assert_allclose(s.dcm, vf, atol=1e-9)
+        np.testing.assert_allclose(s.vrp, vf, atol=1e-9)
+        np.testing.assert_allclose(s.com_pos, vf, atol=1e-9)
+        np.testing.assert_allclose(s.com_vel, 0.0, atol=1e-9)
+        np.testing.assert_allclose(s.com_acc, 0.0, atol=1e-8)
+        np.testing.assert_allclose(s.dcm_vel, 0.0, atol=1e-9)
+        assert s.contact.all()
+
+
+@SETTINGS
+@given(references(min_steps=1), st.lists(st.floats(0.0, 1.0), min_size=3, max_size=8))
+def test_vrp_stationary_in_single_support_and_linear_in_double_support(ref, fractions) -> None:
+    h = ref.vrp_height
+    sched = ref.schedule
+    for i in range(sched.n_phases):
+        t0, t1 = sched.starts[i], sched.ends[i]
+        if sched.kinds[i] == SS:
+            k = sched.step_index[i] - 1
+            stance = ref.plan.feet_before(k)[ref.stance_foot(k)]
+            for f in fractions:
+                v = ref.sample(t0 + f * (t1 - t0)).vrp
+                np.testing.assert_allclose(v, [stance.x, stance.y, stance.z + h], atol=1e-12)
+        elif 0 < i < sched.n_phases - 1:  # double support between steps
+            a, b = ref.sample(t0).vrp, ref.sample(t1).vrp
+            for f in fractions:
+                np.testing.assert_allclose(ref.sample(t0 + f * (t1 - t0)).vrp, a + f * (b - a), atol=1e-12)
+
+
+@SETTINGS
+@given(references(min_steps=0, max_steps=0), st.floats(-1.0, 5.0))
+def test_standing_reference_is_constant(ref: WalkingReference, t: float) -> None:
+    s = ref.sample(t)
+    x0 = ref.com_init
+    for k in ("com_pos", "dcm", "vrp"):
+        np.testing.assert_allclose(getattr(s, k), x0, atol=1e-15)
+    for k in ("com_vel", "com_acc", "dcm_vel", "foot_vel", "foot_acc", "foot_angvel", "foot_angacc"):
+        assert np.all(getattr(s, k) == 0.0)
+    np.testing.assert_allclose(s.foot_pos, [ref.plan.initial[LEFT].pos, ref.plan.initial[RIGHT].pos])
+    assert s.contact.all() and np.all(s.contact_weight == 1.0)
+    assert not ref.replan(0.5 * ref.duration, 0.5, 0.2)
+
+
+def test_com_matches_numerical_integration_of_the_dcm() -> None:
+    """Independent of the closed form: integrate xdot = (xi - x)/b with RK4 along the sampled DCM."""
+    cfg = GaitConfig(n_steps=5, step_length=0.2, t_ss=0.6, t_ds=0.2, yaw_per_step=0.1)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0.02, -0.01, 0.88])
+    h = 0.0005
+    x = ref.com_init.copy()
+    b = ref.b
+    t = 0.0
+    worst = 0.0
+    while t < ref.duration:
+        k1 = (ref.sample(t).dcm - x) / b
+        k2 = (ref.sample(t + h / 2).dcm - (x + h / 2 * k1)) / b
+        k3 = (ref.sample(t + h / 2).dcm - (x + h / 2 * k2)) / b
+        k4 = (ref.sample(t + h).dcm - (x + h * k3)) / b
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t += h
+        worst = max(worst, float(np.abs(x - ref.sample(t).com_pos).max()))
+    assert worst < 1e-9
+
+
+# ---------------------------------------------------------------------------- feet and contacts
+@SETTINGS
+@given(references(min_steps=1))
+def test_swing_boundary_conditions(ref: WalkingReference) -> None:
+    for lo, td, k in ref.single_support_intervals():
+        step = ref.footsteps[k]
+        foot = step.foot
+        start = ref.plan.feet_before(k)[foot]
+        for t, pose in ((lo, start), (td, step.pose)):
+            s = ref.sample(t)
+            np.testing.assert_allclose(s.foot_pos[foot], pose.pos, atol=1e-12)
+            np.testing.assert_allclose(s.foot_rpy[foot], pose.rpy, atol=1e-12)
+            for name in ("foot_vel", "foot_acc", "foot_angvel", "foot_angacc"):
+                np.testing.assert_allclose(getattr(s, name)[foot], 0.0, atol=1e-9)
+        # just inside the swing: contact off, weight 0; the other foot is the stance foot
+        mid = ref.sample(0.5 * (lo + td))
+        assert not mid.contact[foot] and mid.contact_weight[foot] == 0.0
+        assert mid.contact[1 - foot] and mid.contact_weight[1 - foot] == 1.0
+        # apex: the top of the up polynomial, at rest vertically
+        ta = lo + ref.config.swing_apex * (td - lo)
+        s = ref.sample(ta)
+        z_apex = max(start.z, step.pose.z) + ref.config.step_height
+        assert s.foot_pos[foot, 2] == pytest.approx(z_apex, abs=1e-12)
+        assert s.foot_vel[foot, 2] == pytest.approx(0.0, abs=1e-9)
+        assert s.foot_acc[foot, 2] == pytest.approx(0.0, abs=1e-7)
+        # the stance foot does not move
+        for f in np.linspace(0, 1, 5):
+            s = ref.sample(lo + f * (td - lo))
+            assert np.all(s.foot_vel[1 - foot] == 0.0)
+
+
+@SETTINGS
+@given(references(min_steps=1))
+def test_feet_are_c2_and_angular_rates_are_world_frame(ref: WalkingReference) -> None:
+    d = grid(ref)
+    for foot in (LEFT, RIGHT):
+        integrates(d["foot_pos"][:, foot], d["foot_vel"][:, foot])
+        integrates(d["foot_vel"][:, foot], d["foot_acc"][:, foot])
+        integrates(np.unwrap(d["foot_rpy"][:, foot], axis=0), d["foot_angvel"][:, foot])
+        integrates(d["foot_angvel"][:, foot], d["foot_angacc"][:, foot])
+        np.testing.assert_allclose(d["foot_angvel"][:, foot, :2], 0.0, atol=1e-12)
+    # C^2 at the piece boundaries (lift-off, apex, touchdown), where a step could hide (the
+    # swing jerk can reach ~1e5 m/s^3, so the two sides are taken 2e-11 s apart)
+    eps = 1e-11
+    for lo, td, k in ref.single_support_intervals():
+        foot = ref.footsteps[k].foot
+        for t in (lo, lo + ref.config.swing_apex * (td - lo), td):
+            a, b = ref.sample(t - eps), ref.sample(t + eps)
+            np.testing.assert_allclose(a.foot_pos[foot], b.foot_pos[foot], atol=1e-8)
+            np.testing.assert_allclose(a.foot_vel[foot], b.foot_vel[foot], atol=1e-6)
+            np.testing.assert_allclose(a.foot_acc[foot], b.foot_acc[foot], atol=1e-4)
+            np.testing.assert_allclose(a.foot_angacc[foot], b.foot_angacc[foot], atol=1e-4)
+
+
+def test_angular_velocity_with_roll_and_pitch_matches_rotation_matrices() -> None:
+    initial = (FootPose(0, 0.1), FootPose(0, -0.1))
+    steps = [
+        ("left", FootPose(0.2, 0.12, 0.05, 0.2, -0.3, 0.4)),
+        ("right", FootPose(0.3, -0.1, 0.0, -0.1, 0.25, -0.3)),
+        ("left", FootPose(0.3, 0.1, 0.0, 0.0, 0.0, 0.0)),
+    ]
+    ref = WalkingReference(FootstepPlan.from_poses(initial, steps), GaitConfig(), [0, 0, 0.9])
+    h = 1e-6
+    for lo, td, k in ref.single_support_intervals():
+        foot = ref.footsteps[k].foot
+        for f in np.linspace(0.05, 0.95, 13):
+            t = lo + f * (td - lo)
+            s0, s1, sm = ref.sample(t - h), ref.sample(t + h), ref.sample(t)
+            R0, R1 = rpy_matrix(s0.foot_rpy[foot]), rpy_matrix(s1.foot_rpy[foot])
+            W = (R1 - R0) / (2 * h) @ rpy_matrix(sm.foot_rpy[foot]).T  # = skew(omega_world)
+            w_fd = np.array([W[2, 1], W[0, 2], W[1, 0]])
+            np.testing.assert_allclose(sm.foot_angvel[foot], w_fd, atol=1e-6)
+            dw_fd = (s1.foot_angvel[foot] - s0.foot_angvel[foot]) / (2 * h)
+            np.testing.assert_allclose(sm.foot_angacc[foot], dw_fd, atol=1e-4)
+
+
+@SETTINGS
+@given(references(min_steps=1))
+def test_contact_weights_ramp_over_t_a(ref: WalkingReference) -> None:
+    t_a = ref.config.t_a
+    for w in ref.schedule.transition_windows():
+        foot = w.foot
+        assert w.t_end - w.t_start == pytest.approx(t_a)
+        for f in np.linspace(0.0, 1.0, 6):
+            s = ref.sample(w.t_start + f * t_a)
+            expect = f if w.kind == "touchdown" else 1.0 - f
+            if t_a > 0:
+                assert s.contact_weight[foot] == pytest.approx(expect, abs=1e-9)
+                if f < 1.0 or w.kind == "touchdown":
+                    assert s.contact[foot]
+        # the ramps lie inside double support: both feet are in contact
+        if t_a > 0:
+            assert ref.sample(w.t_start + 0.5 * t_a).contact.all()
+    # the weight is continuous at the sampling rate
+    d = grid(ref)
+    if t_a > 0:
+        assert np.abs(np.diff(d["contact_weight"], axis=0)).max() <= DT / t_a + 1e-9
+
+
+def test_contact_schedule_and_phase_bookkeeping() -> None:
+    cfg = GaitConfig(n_steps=3, t_init=1.0, t_ss=0.7, t_ds=0.3, t_final=1.0, first_swing="right")
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    np.testing.assert_allclose(ref.phase_times, [0, 1.0, 1.7, 2.0, 2.7, 3.0, 3.7, 4.7])
+    assert ref.duration == pytest.approx(4.7)
+    assert [p.kind for p in ref.schedule.phases] == [DS, SS, DS, SS, DS, SS, DS]
+    assert [p.swing_foot for p in ref.schedule.phases] == [-1, RIGHT, -1, LEFT, -1, RIGHT, -1]
+    s = ReferenceSample()
+    ref.sample(1.35, s)
+    assert (s.step_index, s.phase_index, s.phase) == (1, 1, pytest.approx(0.5))
+    assert list(s.contact) == [True, False]
+    ref.sample(0.2, s)
+    assert (s.step_index, s.phase) == (0, pytest.approx(0.2))
+    ref.sample(9.0, s)
+    assert (s.step_index, s.phase, s.t) == (3, 1.0, 9.0)
+    assert ref.schedule.in_contact(1.35) == (True, False)
+    assert ref.schedule.contact_weight(0.95, RIGHT) == pytest.approx(0.5)
+    assert ref.schedule.contact_weight(1.75, RIGHT) == pytest.approx(0.5)
+    # sample() agrees with the schedule's own contact queries
+    for t in np.linspace(-0.5, 5.0, 200):
+        ref.sample(t, s)
+        assert tuple(s.contact) == ref.schedule.in_contact(min(max(t, 0.0), ref.duration))
+        for f in (LEFT, RIGHT):
+            tc = min(max(t, 0.0), ref.duration)
+            assert s.contact_weight[f] == pytest.approx(ref.schedule.contact_weight(tc, f), abs=1e-12)
+
+
+def test_sample_fills_the_given_buffer_in_place() -> None:
+    ref = WalkingReference.from_gait(GaitConfig(n_steps=2), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    s = ReferenceSample()
+    views = [s.com_pos, s.foot_pos, s.foot_angvel, s.contact_weight]
+    assert ref.sample(1.3, s) is s
+    assert all(a is b for a, b in zip(views, [s.com_pos, s.foot_pos, s.foot_angvel, s.contact_weight]))
+    kept = s.copy()
+    ref.sample(2.0, s)
+    assert not np.allclose(kept.foot_pos, s.foot_pos)
+    assert s.com_pos.shape == (3,) and s.foot_pos.shape == (2, 3) and s.contact.dtype == bool
+
+
+# ---------------------------------------------------------------------------- replanning
+def state_jumps(a: ReferenceSample, b: ReferenceSample) -> dict[str, float]:
+    names = ("com_pos", "com_vel", "com_acc", "dcm", "vrp", "foot_pos", "foot_vel", "foot_acc", "foot_rpy")
+    out = {k: float(np.abs(getattr(a, k) - getattr(b, k)).max()) for k in names}
+    out["contact_weight"] = float(np.abs(a.contact_weight - b.contact_weight).max())
+    return out
+
+
+@SETTINGS
+@given(
+    references(min_steps=1),
+    st.lists(
+        st.tuples(st.floats(0.0, 1.0), st.floats(0.2, 1.5), st.floats(0.1, 0.8)), min_size=1, max_size=3
+    ),
+)
+def test_replanning_keeps_the_reference_continuous(ref: WalkingReference, replans) -> None:
+    t_prev = -1.0
+    for frac, t_ss, t_ds in sorted(replans):
+        t_now = max(frac * ref.schedule.starts[-1], t_prev + 1e-3)
+        t_ds = max(t_ds, ref.config.t_a)
+        before = ref.sample(t_now).copy()
+        old_ends = list(ref.schedule.ends)
+        i_now = ref.schedule.phase_index(t_now)
+        changed = ref.replan(t_now, t_ss, t_ds)
+        after = ref.sample(t_now)
+        jumps = state_jumps(before, after)
+        for k, v in jumps.items():
+            assert v < 1e-9, (k, v, t_now)
+        assert list(before.contact) == list(after.contact)
+        # the current phase keeps its timing; every later phase has the new one
+        assert ref.schedule.ends[i_now] == pytest.approx(old_ends[i_now])
+        sched = ref.schedule
+        for i in range(i_now + 1, sched.n_phases - 1):
+            assert sched.durations[i] == pytest.approx(t_ss if sched.kinds[i] == SS else t_ds)
+        assert changed or sched.ends == old_ends
+        t_prev = t_now
+    # still C^2 everywhere, still at rest at the end, identities still hold
+    assert_c2(grid(ref), ref)
+    jumps = knot_jumps(ref)
+    assert jumps["com_acc"] < 1e-6 and jumps["dcm"] < 1e-7 and jumps["vrp"] < 1e-7
+    end = ref.sample(ref.duration)
+    np.testing.assert_allclose(end.com_vel, 0.0, atol=1e-9)
+    np.testing.assert_allclose(end.com_pos, ref.vrp_knots[1][-1], atol=1e-9)
+    s = ref.sample(0.5 * ref.duration)
+    np.testing.assert_allclose(s.dcm, s.com_pos + ref.b * s.com_vel, atol=1e-12)
+
+
+def test_replan_keeps_history_and_applies_new_times() -> None:
+    cfg = GaitConfig(n_steps=6)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    early = ref.sample(1.2).copy()
+    assert ref.replan(2.35, t_ss=0.9, t_ds=0.4)
+    # history before t_now is untouched
+    assert state_jumps(early, ref.sample(1.2))["com_pos"] == 0.0
+    assert ref.t_ss == (0.7, 0.7, 0.9, 0.9, 0.9, 0.9)
+    assert ref.t_ds == (0.3, 0.4, 0.4, 0.4, 0.4)
+    assert ref.duration == pytest.approx(1.0 + 0.7 * 2 + 0.9 * 4 + 0.3 + 0.4 * 4 + 1.0)
+    # no-ops: nothing starts after t_now, or the times are the same
+    assert not ref.replan(ref.schedule.starts[-1] + 0.01, 0.5, 0.2)
+    assert not ref.replan(3.0, 0.9, 0.4)
+    # before the start: a fresh plan with the new timing
+    ref2 = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    assert ref2.replan(-0.5, 0.5, 0.2)
+    fresh = WalkingReference.from_gait(
+        GaitConfig(n_steps=6, t_ss=0.5, t_ds=0.2), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9]
+    )
+    for t in np.linspace(0, fresh.duration, 50):
+        assert state_jumps(ref2.sample(t), fresh.sample(t))["com_pos"] < 1e-12
+
+
+@pytest.mark.parametrize(
+    "field,kw", [("t_ss", {"t_ss": 0.05}), ("t_ds", {"t_ds": 0.05}), ("t_ds", {"t_ds": 9.0}), ("t_now", {})]
+)
+def test_replan_rejects_bad_times_naming_the_field(field, kw) -> None:
+    ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    t_now = math.nan if field == "t_now" else 1.0
+    with pytest.raises(ValueError, match=rf"replan\.{field} = "):
+        ref.replan(t_now, **kw)
+
+
+def test_replan_vrp_deviation_is_a_transient_near_t_now() -> None:
+    """The correction waypoint's effect ends by t_now + 2 tau_r: later the VRP is nominal again."""
+    cfg = GaitConfig(n_steps=8)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    t_now = 2.35
+    ref.replan(t_now, t_ss=0.9, t_ds=0.4)
+    nt, nv = ref._nominal_knots()
+    t_end_blend = t_now + 2 * ref.replan_blend
+    rest = ref.schedule.starts[-1]
+    for t in np.linspace(t_end_blend, rest, 40):
+        v = ref.sample(t).vrp
+        nominal = [np.interp(t, nt, nv[:, d]) for d in range(3)]
+        np.testing.assert_allclose(v, nominal, atol=1e-12)
+    dev = max(
+        np.abs(ref.sample(t).vrp - [np.interp(t, nt, nv[:, d]) for d in range(3)]).max()
+        for t in np.linspace(t_now, t_end_blend, 40)
+    )
+    assert 0.0 < dev < 0.05

@@ -1,0 +1,465 @@
+"""The composed walking reference: footsteps -> VRP waypoints -> DCM / CoM, swing feet, contacts.
+
+**VRP waypoints** (paper Section II-A). With ``dz_vrp = x0_z - z_ground`` (the initial CoM height
+above the mean initial foot height; equal to ``com_height`` when the robot starts at its nominal
+height) a foot pose maps to the VRP point ``(x, y, z + dz_vrp)``. The nominal VRP knots are::
+
+    t = 0                       x0 (the initial CoM: the reference starts at rest there)
+    lift-off of step k          stance foot of step k      \\  stationary over the stance
+    touchdown of step k         stance foot of step k      /  foot during SS_k
+    (DS_k: linear from the stance foot of step k to that of step k + 1)
+    t_fs + t_final / 2          v_f  (midpoint of the final feet; t_fs = start of DS_final)
+    t_end                       v_f
+
+plus two extra waypoints whose values are solved for (``dcm.anchored_solution``):
+
+* the standing-to-walking waypoint at ``t_init / 2`` (inserted after the first waypoint, the
+  paper's extra VRP waypoint), chosen so that ``xi(0) = x0``. With ``v(0) = x0`` this starts the
+  CoM exactly at rest: ``xdot(0) = (xi - x)/b = 0`` and ``xddot(0) = (x - v)/b^2 = 0``;
+* a rest waypoint at ``t_fs + 3 t_final / 4`` chosen so that ``x(t_end) = v_f``. With the terminal
+  DCM ``xi(t_end) = v_f`` (the paper's terminal constraint) the CoM is then exactly at rest at
+  the end, so clamping ``t > t_end`` to the final standing state is continuous.
+
+In single support the VRP is stationary over the stance foot and in the double support between
+steps it is linear; the initial and final double supports carry the two extra waypoints (two
+linear pieces each, three for the final one). The CoM z reference follows the VRP z (the 3D DCM
+of the paper): constant at the initial CoM height on flat ground.
+
+**Replanning** (``WalkingReference.replan``): the single- and double-support times of every phase
+that starts after ``t_now`` change; the current phase keeps its timing, so the swing foot (and
+the contact schedule up to the next phase) cannot jump. The part of the reference before
+``t_now`` is kept. From ``t_now`` on, the nominal VRP of the new timing is re-anchored exactly
+like the standing-to-walking transition, at the current state instead of at rest:
+
+* first knot at ``t_now`` with the current VRP ``v(t_now)``  -> CoM acceleration continuous
+  (if an earlier replan's waypoint is still active, that offset from the nominal VRP fades out
+  linearly over ``[t_now, t_now + tau_r]``),
+* CoM integrated forward from the current ``x(t_now)``        -> CoM position continuous,
+* an extra waypoint at ``t_now + tau_r`` (the VRP returns to the nominal one at
+  ``t_now + 2 tau_r``) solved so that ``xi(t_now)`` equals the current DCM
+  -> CoM velocity continuous (``xdot = (xi - x)/b``) and DCM continuous,
+* the rest waypoint solved again so the CoM still ends at rest.
+
+So the CoM is C^2 through a replan (position, velocity and acceleration continuous; the jerk
+steps, as it does at every VRP knot). ``tau_r = 1.25 b`` maximises the DCM shift per unit VRP
+deviation (``dcm.hat_gain``: ~0.41), so a DCM mismatch ``d`` between old and new timing costs a
+transient VRP deviation of about ``2.5 d`` from the nominal VRP; during single support that
+moves the VRP off the stance-foot centre for up to ``2 tau_r``.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from collections.abc import Sequence
+
+import numpy as np
+
+from toro_gym.constants import GRAVITY, LEFT, RIGHT
+from toro_gym.planning.dcm import SLICES, DcmTrajectory, anchored_solution, merge_knots
+from toro_gym.planning.footsteps import (
+    SS,
+    ContactSchedule,
+    FootPose,
+    Footstep,
+    FootstepPlan,
+    GaitConfig,
+    check_timing,
+)
+from toro_gym.planning.swing import SwingTrajectory, world_rates
+
+FINAL_SHIFT = 0.5
+"""Fraction of t_final over which the VRP moves from the last stance foot to the final midpoint."""
+REST_WAYPOINT = 0.75
+"""Position of the rest waypoint in the final double support, as a fraction of t_final."""
+REPLAN_BLEND = 1.25
+"""Default replanning blend tau_r, in units of b."""
+
+_STAT, _SWING = 0, 1
+
+
+class ReferenceSample:
+    """One sample of the walking reference (world frame; feet indexed LEFT = 0, RIGHT = 1).
+
+    The arrays are views into two flat buffers, filled in place by ``WalkingReference.sample``;
+    copy them (``copy()``) to keep a sample.
+    """
+
+    __slots__ = (
+        "_com",
+        "_feet",
+        "com_pos",
+        "com_vel",
+        "com_acc",
+        "dcm",
+        "dcm_vel",
+        "vrp",
+        "foot_pos",
+        "foot_vel",
+        "foot_acc",
+        "foot_rpy",
+        "foot_angvel",
+        "foot_angacc",
+        "contact",
+        "contact_weight",
+        "step_index",
+        "phase",
+        "phase_index",
+        "t",
+    )
+
+    def __init__(self) -> None:
+        self._com = np.zeros(18)
+        for name, sl in SLICES.items():
+            setattr(self, name, self._com[sl])
+        self._feet = np.zeros((6, 2, 3))
+        self.foot_pos = self._feet[0]
+        """(2, 3) sole centres."""
+        self.foot_vel = self._feet[1]
+        self.foot_acc = self._feet[2]
+        self.foot_rpy = self._feet[3]
+        """(2, 3) roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+        self.foot_angvel = self._feet[4]
+        """(2, 3) world-frame angular velocity (not rpy rates)."""
+        self.foot_angacc = self._feet[5]
+        """(2, 3) world-frame angular acceleration."""
+        self.contact = np.zeros(2, dtype=bool)
+        """Foot in contact (stance, transition windows included)."""
+        self.contact_weight = np.zeros(2)
+        """0 at touchdown -> 1 after t_a, 1 in stance, 1 -> 0 over the t_a before lift-off, 0 in swing."""
+        self.step_index = 0
+        """0 before the first lift-off; k from the lift-off of step k (1-based) to that of step k + 1."""
+        self.phase = 0.0
+        """Progress in [0, 1] of the current single/double-support phase."""
+        self.phase_index = 0
+        """Index into ``WalkingReference.schedule.phases``."""
+        self.t = 0.0
+
+    def copy(self) -> ReferenceSample:
+        s = ReferenceSample()
+        s._com[:] = self._com
+        s._feet[:] = self._feet
+        s.contact[:] = self.contact
+        s.contact_weight[:] = self.contact_weight
+        s.step_index, s.phase, s.phase_index, s.t = self.step_index, self.phase, self.phase_index, self.t
+        return s
+
+
+class WalkingReference:
+    """Closed-form walking reference for a footstep plan; ``sample(t)`` at every control tick.
+
+    ``plan`` gives the footsteps; ``cfg`` the timing, heights, ``com_height`` and ``t_a`` (its
+    plan-shape fields are only used by ``FootstepPlan.from_gait`` / ``from_gait`` here).
+    ``com_init`` is the CoM position at t = 0: the reference starts at rest exactly there.
+    """
+
+    def __init__(
+        self,
+        plan: FootstepPlan,
+        cfg: GaitConfig,
+        com_init: Sequence[float],
+        *,
+        replan_blend: float | None = None,
+    ):
+        self.config = cfg
+        self.plan = plan
+        self.b = math.sqrt(cfg.com_height / GRAVITY)
+        x0 = np.asarray(com_init, dtype=float).reshape(3)
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"WalkingReference.com_init = {com_init!r}: must be a finite 3-vector")
+        self.com_init = x0
+        self.replan_blend = REPLAN_BLEND * self.b if replan_blend is None else float(replan_blend)
+        if not self.replan_blend > 0.0:
+            raise ValueError(f"WalkingReference.replan_blend = {replan_blend!r}: must be > 0 s")
+        steps = plan.steps
+        n = len(steps)
+        self._n = n
+        z_ground = 0.5 * (plan.initial[LEFT].z + plan.initial[RIGHT].z)
+        self.vrp_height = float(x0[2] - z_ground)
+        """VRP height above the feet (the initial CoM height above the initial feet)."""
+
+        def vrp_point(p: FootPose) -> np.ndarray:
+            return np.array([p.x, p.y, p.z + self.vrp_height])
+
+        self._stance_vrp = [vrp_point(plan.feet_before(k)[1 - s.foot]) for k, s in enumerate(steps)]
+        fl, fr = plan.final
+        self.vrp_final = x0.copy() if n == 0 else 0.5 * (vrp_point(fl) + vrp_point(fr))
+        self._swings = []
+        for k, s in enumerate(steps):
+            start = plan.feet_before(k)[s.foot]
+            self._swings.append(SwingTrajectory(start, s.pose, cfg.step_height, cfg.swing_apex))
+        # constant (pos, 0, 0, rpy, 0, 0) blocks of each foot's successive stances
+        self._stat_blocks: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
+        for foot in (LEFT, RIGHT):
+            poses = [plan.initial[foot]] + [s.pose for s in steps if s.foot == foot]
+            for p in poses:
+                block = np.zeros((6, 3))
+                block[0] = p.pos
+                block[3] = p.rpy
+                self._stat_blocks[foot].append(block)
+        self._ss = [float(cfg.t_ss)] * n
+        self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
+        self._set_schedule()
+        self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+        # sampling scratch
+        self._basis = np.zeros((3, 6))
+        self._tmp = np.zeros((3, 6))
+
+    @classmethod
+    def from_gait(
+        cls, cfg: GaitConfig, left: FootPose, right: FootPose, com_init: Sequence[float], **kw
+    ) -> WalkingReference:
+        """Reference for the parametric plan ``FootstepPlan.from_gait(cfg, left, right)``."""
+        return cls(FootstepPlan.from_gait(cfg, left, right), cfg, com_init, **kw)
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def footsteps(self) -> tuple[Footstep, ...]:
+        return self.plan.steps
+
+    @property
+    def duration(self) -> float:
+        """End of the final double support; the reference is at rest from then on."""
+        return self.schedule.duration
+
+    @property
+    def phase_times(self) -> np.ndarray:
+        """Phase boundaries (n_phases + 1,), see ``schedule.phases`` for kinds and feet."""
+        return self.schedule.phase_times
+
+    @property
+    def t_ss(self) -> tuple[float, ...]:
+        """Single-support time of each step (after replanning)."""
+        return tuple(self._ss)
+
+    @property
+    def t_ds(self) -> tuple[float, ...]:
+        """Double-support time after each step but the last (after replanning)."""
+        return tuple(self._ds)
+
+    @property
+    def vrp_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times (K+1,), values (K+1, 3))`` of the piecewise-linear VRP, replans included."""
+        return self._dcm.knot_t, self._dcm.knot_v
+
+    def _set_schedule(self) -> None:
+        cfg = self.config
+        self.schedule = sched = ContactSchedule(
+            self.plan.steps, cfg.t_init, self._ss, self._ds, cfg.t_final, cfg.t_a
+        )
+        self._phase_starts = sched.starts
+        self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
+
+    def _foot_timeline(self, foot: int) -> tuple[list[float], list[tuple]]:
+        """Pieces of one foot: stationary (contact) and swing (up, down), with start times."""
+        blocks = self._stat_blocks[foot]
+        starts: list[float] = [-math.inf]
+        entries: list[tuple] = []
+        t_td = -math.inf
+        for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
+            entries.append((_STAT, blocks[n], t_td, lo))
+            sw = self._swings[k]
+            f, g = sw.fractions
+            T = td - lo
+            t_m = lo + f * T
+            starts += [lo, t_m, td]
+            entries.append((_SWING, sw.pieces[0], lo, f * T, sw.planar_rotation))
+            entries.append((_SWING, sw.pieces[1], t_m, g * T, sw.planar_rotation))
+            t_td = td
+        entries.append((_STAT, blocks[-1], t_td, math.inf))
+        return starts, entries
+
+    def _nominal_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        sched = self.schedule
+        x0, vf = self.com_init, self.vrp_final
+        if self._n == 0:
+            return np.array([0.0, sched.duration]), np.array([x0, x0])
+        times = [0.0]
+        vals = [x0]
+        for k in range(self._n):
+            i = 1 + 2 * k  # SS_k
+            times += [sched.starts[i], sched.ends[i]]
+            vals += [self._stance_vrp[k], self._stance_vrp[k]]
+        t_fs = sched.starts[-1]
+        times += [t_fs + FINAL_SHIFT * self.config.t_final, sched.duration]
+        vals += [vf, vf]
+        return np.array(times), np.array(vals)
+
+    def _solve_tail(
+        self, t_a: float, v_a: np.ndarray, xi_a: np.ndarray, x_a: np.ndarray, tau: float
+    ) -> DcmTrajectory:
+        """The DCM/CoM from the anchor ``t_a`` on, for the current schedule (see module docstring)."""
+        nt, nv = self._nominal_knots()
+        if self._n == 0:
+            V, xi, x, _ = anchored_solution(nt, nv, [], self.b, x_a)
+            return DcmTrajectory.from_knots(nt, V, xi, x, self.b)
+        t_rest = self.schedule.starts[-1] + REST_WAYPOINT * self.config.t_final
+        tau = min(tau, (t_rest - t_a) / 3.0)
+        knots = merge_knots(
+            np.concatenate([[t_a], nt[nt > t_a + 1e-6], [t_a + tau, t_a + 2.0 * tau, t_rest]])
+        )
+        V = np.empty((len(knots), 3))
+        for d in range(3):
+            V[:, d] = np.interp(knots, nt, nv[:, d])
+        # the current VRP's offset from the nominal one (a previous replan's waypoint still
+        # active) fades out linearly over [t_a, t_a + tau], at every knot it covers
+        fade = np.maximum(0.0, 1.0 - (knots - t_a) / tau)
+        V += fade[:, None] * (np.asarray(v_a, dtype=float) - V[0])[None, :]
+        V[0] = v_a
+        # the anchor waypoint: a hat 0 -> 1 -> 0 over [t_a, t_a + tau, t_a + 2 tau], sampled at
+        # every knot it covers; the rest waypoint: a unit change of its knot alone
+        hat = np.maximum(0.0, 1.0 - np.abs(knots - (t_a + tau)) / tau)
+        rest = np.zeros(len(knots))
+        rest[int(np.argmin(np.abs(knots - t_rest)))] = 1.0
+        V, xi, x, _ = anchored_solution(knots, V, [hat, rest], self.b, x_a, xi_a, rest_at_end=True)
+        return DcmTrajectory.from_knots(knots, V, xi, x, self.b)
+
+    # ------------------------------------------------------------------ replanning
+    def replan(self, t_now: float, t_ss: float | None = None, t_ds: float | None = None) -> bool:
+        """Set the single-/double-support time of every phase that starts after ``t_now``.
+
+        ``None`` keeps that time. The reference stays C^2 at ``t_now`` (module docstring).
+        Returns whether anything changed (a replan during the final double support, or with
+        unchanged times, is a no-op). Invalid times raise ``ValueError`` naming the field.
+        """
+        cfg = self.config
+        new_ss_val = float(t_ss) if t_ss is not None else None
+        new_ds_val = float(t_ds) if t_ds is not None else None
+        check_timing(
+            "WalkingReference.replan",
+            cfg.t_ss if new_ss_val is None else new_ss_val,
+            cfg.t_ds if new_ds_val is None else new_ds_val,
+            cfg.t_a,
+        )
+        if not math.isfinite(t_now):
+            raise ValueError(f"WalkingReference.replan.t_now = {t_now!r}: must be finite")
+        sched = self.schedule
+        if self._n == 0 or t_now >= sched.starts[-1]:
+            return False
+        ss, ds = list(self._ss), list(self._ds)
+        for k in range(self._n):
+            if new_ss_val is not None and sched.starts[1 + 2 * k] > t_now:
+                ss[k] = new_ss_val
+            if new_ds_val is not None and k < self._n - 1 and sched.starts[2 + 2 * k] > t_now:
+                ds[k] = new_ds_val
+        if ss == self._ss and ds == self._ds:
+            return False
+        if t_now <= 0.0:
+            self._ss, self._ds = ss, ds
+            self._set_schedule()
+            x0 = self.com_init
+            self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+            return True
+        state = self._dcm.sample(t_now)
+        x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
+        self._ss, self._ds = ss, ds
+        self._set_schedule()
+        tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
+        self._dcm = self._dcm.spliced(t_now, tail)
+        return True
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, t: float, out: ReferenceSample | None = None) -> ReferenceSample:
+        """Fill ``out`` (or a new sample) with the reference at time ``t`` (clamped to
+        ``[0, duration]``: the initial and final standing states)."""
+        if out is None:
+            out = ReferenceSample()
+        t = float(t)
+        out.t = t
+        tc = 0.0 if t < 0.0 else (t if t < self.schedule.duration else self.schedule.duration)
+        self._dcm.sample_into(tc, out._com)
+        # phase
+        starts = self._phase_starts
+        i = bisect_right(starts, tc) - 1
+        if i < 0:
+            i = 0
+        sched = self.schedule
+        out.phase_index = i
+        out.step_index = sched.step_index[i]
+        ph = (tc - starts[i]) / sched.durations[i]
+        out.phase = 1.0 if ph > 1.0 else ph
+        # feet
+        feet = out._feet
+        t_a = sched.t_a_eff
+        for foot in (LEFT, RIGHT):
+            fstarts, entries = self._feet_tl[foot]
+            e = entries[bisect_right(fstarts, tc) - 1]
+            if e[0] == _STAT:
+                feet[:, foot, :] = e[1]
+                out.contact[foot] = True
+                if t_a > 0.0:
+                    w = (tc - e[2]) / t_a
+                    w2 = (e[3] - tc) / t_a
+                    if w2 < w:
+                        w = w2
+                    out.contact_weight[foot] = 1.0 if w > 1.0 else (0.0 if w < 0.0 else w)
+                else:
+                    out.contact_weight[foot] = 1.0
+            else:
+                out.contact[foot] = False
+                out.contact_weight[foot] = 0.0
+                self._swing_into(e, tc, feet, foot)
+        return out
+
+    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int) -> None:
+        _, A, t0, T, planar = e
+        s = (t - t0) / T
+        s2 = s * s
+        s3 = s2 * s
+        s4 = s3 * s
+        iT = 1.0 / T
+        iT2 = iT * iT
+        B = self._basis
+        B[0] = (1.0, s, s2, s3, s4, s4 * s)
+        B[1] = (0.0, iT, 2.0 * s * iT, 3.0 * s2 * iT, 4.0 * s3 * iT, 5.0 * s4 * iT)
+        B[2] = (0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
+        tmp = self._tmp
+        np.dot(B, A, out=tmp)
+        feet[0:3, foot, :] = tmp[:, 0:3]
+        feet[3, foot, :] = tmp[0, 3:6]
+        if planar:
+            feet[4:6, foot, 0:2] = 0.0
+            feet[4:6, foot, 2] = tmp[1:3, 5]
+        else:
+            r = tmp.tolist()
+            w, dw = world_rates(r[0][4], r[0][5], r[1][3], r[1][4], r[1][5], r[2][3], r[2][4], r[2][5])
+            feet[4, foot, :] = w
+            feet[5, foot, :] = dw
+
+    def sample_many(self, times: Sequence[float]) -> dict[str, np.ndarray]:
+        """Arrays of every sample field over ``times`` (for tests, plots and CSV export)."""
+        times = np.asarray(times, dtype=float)
+        n = len(times)
+        s = ReferenceSample()
+        com = np.empty((n, 18))
+        feet = np.empty((n, 6, 2, 3))
+        contact = np.empty((n, 2), dtype=bool)
+        weight = np.empty((n, 2))
+        step = np.empty(n, dtype=int)
+        phase = np.empty(n)
+        pidx = np.empty(n, dtype=int)
+        for k, t in enumerate(times.tolist()):
+            self.sample(t, s)
+            com[k] = s._com
+            feet[k] = s._feet
+            contact[k] = s.contact
+            weight[k] = s.contact_weight
+            step[k], phase[k], pidx[k] = s.step_index, s.phase, s.phase_index
+        out = {"t": times}
+        for name, sl in SLICES.items():
+            out[name] = com[:, sl]
+        for j, name in enumerate(
+            ("foot_pos", "foot_vel", "foot_acc", "foot_rpy", "foot_angvel", "foot_angacc")
+        ):
+            out[name] = feet[:, j]
+        out.update(contact=contact, contact_weight=weight, step_index=step, phase=phase, phase_index=pidx)
+        return out
+
+    def stance_foot(self, k: int) -> int:
+        """The stance foot during the single support of step k (0-based)."""
+        return 1 - self.plan.steps[k].foot
+
+    def single_support_intervals(self) -> list[tuple[float, float, int]]:
+        """``(t_lift_off, t_touchdown, step k)`` of every single support."""
+        s = self.schedule
+        return [(s.starts[i], s.ends[i], s.step_index[i] - 1) for i in range(s.n_phases) if s.kinds[i] == SS]
