@@ -11,13 +11,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 
-from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.scenarios import default_config
 from toro_gym.sim import Push, SimConfig, run_closed_loop
-from toro_gym.terrain import TERRAINS, TerrainConfig
+from toro_gym.terrain import TERRAINS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,17 +25,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="baseline", help="'baseline' (the model-based controller)")
     p.add_argument("--seconds", type=float, default=20.0, help="simulated time, s")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--step-length", type=float, default=0.15, help="m")
-    p.add_argument("--step-width", type=float, default=0.20, help="lateral distance between the feet, m")
+    p.add_argument("--step-length", type=float, default=None, help="m (default: the terrain's, see README)")
+    p.add_argument("--step-width", type=float, default=None, help="lateral distance between the feet, m")
     p.add_argument("--steps", type=int, default=None, help="number of steps (default: fill --seconds)")
-    p.add_argument("--t-ss", type=float, default=0.7, help="single-support time, s")
-    p.add_argument("--t-ds", type=float, default=0.3, help="double-support time, s")
-    p.add_argument("--step-height", type=float, default=0.05, help="swing apex height, m")
+    p.add_argument("--t-ss", type=float, default=None, help="single-support time, s")
+    p.add_argument("--t-ds", type=float, default=None, help="double-support time, s")
+    p.add_argument("--step-height", type=float, default=None, help="swing apex height, m")
     p.add_argument("--stand", action="store_true", help="balance in place without stepping")
     p.add_argument("--push", action="append", default=[], metavar="t,Fx,Fy,duration",
                    help="a force on the torso (N, world) from t for duration (s); repeatable")
     p.add_argument("--no-stabilization", action="store_true", help="disable stance-foot damping")
     p.add_argument("--no-wrench-transition", action="store_true", help="instantaneous contact switches")
+    p.add_argument("--no-mpc", action="store_true", help="the paper's controller without the momentum MPC")
     p.add_argument("--json", type=Path, default=None, help="write the metrics here")
     p.add_argument("--plots", type=Path, default=None, help="write paper-style PNG figures here")
     p.add_argument("--video", type=Path, default=None, help="write a video (.mp4 or .gif) here")
@@ -44,32 +44,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
-    """The :class:`SimConfig` the CLI arguments describe (raises ValueError on bad values)."""
-    base = SimConfig()
-    wbc = dataclasses.replace(
-        base.wbc, stabilization=not args.no_stabilization, wrench_transition=not args.no_wrench_transition
-    )
-    gait = None
-    if not args.stand:
-        g0 = GaitConfig()
-        n_steps = args.steps
-        if n_steps is None:
-            cycle = args.t_ss + args.t_ds
-            n_steps = max(1, math.floor((args.seconds - g0.t_init - g0.t_final) / cycle))
-        gait = GaitConfig(
-            step_length=args.step_length,
-            step_width=args.step_width,
-            n_steps=n_steps,
-            t_ss=args.t_ss,
-            t_ds=args.t_ds,
-            step_height=args.step_height,
-            com_height=wbc.com_height,
+    """The :class:`SimConfig` the CLI arguments describe: the terrain's default experiment
+    (:mod:`toro_gym.scenarios`) with the given overrides (raises ValueError on bad values)."""
+    overrides = {
+        name: value
+        for name, value in (
+            ("step_length", args.step_length), ("step_width", args.step_width), ("n_steps", args.steps),
+            ("t_ss", args.t_ss), ("t_ds", args.t_ds), ("step_height", args.step_height),
         )
+        if value is not None
+    }
+    cfg = default_config(args.terrain, args.seconds, **overrides)
+    wbc = dataclasses.replace(
+        cfg.wbc, stabilization=not args.no_stabilization, wrench_transition=not args.no_wrench_transition
+    )
     return dataclasses.replace(
-        base,
-        terrain=TerrainConfig.default(args.terrain),
-        gait=gait,
+        cfg,
+        gait=None if args.stand else cfg.gait,
         wbc=wbc,
+        mpc=None if args.no_mpc else cfg.mpc,
         pushes=tuple(Push.parse(s) for s in args.push),
     )
 

@@ -1,0 +1,50 @@
+"""The paper's walking experiments as default closed-loop configurations, one per terrain.
+
+``eval.rollout`` (without overrides) and the Gymnasium env both start from these, so a zero-action
+env episode and a baseline rollout run the same controller on the same terrain.
+
+| terrain  | step length | t_ss / t_ds | step height | from the paper |
+|----------|-------------|-------------|-------------|----------------|
+| flat     | 0.15 m      | 0.7 / 0.3 s | 0.05 m      | flat walking, 1 step/s |
+| rough    | 0.15 m      | 0.9 / 0.3 s | 0.05 m      | (grass timing)         |
+| gravel   | 0.15 m      | 0.9 / 0.3 s | 0.05 m      | (grass timing)         |
+| grass    | 0.15 m      | 0.9 / 0.3 s | 0.05 m      | grass, no terrain knowledge |
+| mattress | 0.10 m      | 1.2 / 0.8 s | 0.15 m      | gym mattress, stance-foot stabilization |
+| mixed    | 0.15 m      | 0.9 / 0.3 s | 0.12 m      | the course chains all of them |
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.sim import SimConfig
+from toro_gym.terrain import TERRAINS, TerrainConfig
+from toro_gym._validate import check_choice, check_range
+
+GAITS: dict[str, dict[str, float]] = {
+    "flat": dict(step_length=0.15, t_ss=0.7, t_ds=0.3, step_height=0.05),
+    "rough": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
+    "gravel": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
+    "grass": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
+    "mattress": dict(step_length=0.10, t_ss=1.2, t_ds=0.8, step_height=0.15),
+    "mixed": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.12),
+}
+
+
+def steps_to_fill(seconds: float, t_ss: float, t_ds: float, gait: GaitConfig | None = None) -> int:
+    """Number of steps whose plan (initial and final double support included) fits ``seconds``."""
+    g = gait or GaitConfig()
+    return max(1, math.floor((seconds - g.t_init - g.t_final) / (t_ss + t_ds)))
+
+
+def default_config(terrain: str, seconds: float, **gait_overrides: float) -> SimConfig:
+    """The paper's experiment on ``terrain`` lasting ``seconds`` (walking fills the time)."""
+    check_choice("default_config", "terrain", terrain, TERRAINS)
+    check_range("default_config", "seconds", seconds, 0.0, 3600.0, "s", lo_open=True)
+    params = {**GAITS[terrain], **gait_overrides}
+    base = SimConfig()
+    n_steps = int(params.pop("n_steps", steps_to_fill(seconds, params["t_ss"], params["t_ds"])))
+    gait = GaitConfig(n_steps=n_steps, com_height=base.wbc.com_height, **params)
+    return dataclasses.replace(base, terrain=TerrainConfig.default(terrain), gait=gait)
