@@ -182,6 +182,20 @@ def test_riccati_equals_condensed_least_squares(kw):
     assert np.all(u_riccati[~mpc.input_mask(contact)] == 0.0)
 
 
+def test_linearize_once_keeps_a_foot_lifted_at_stage_0():
+    """A foot in the air at stage 0 and on the ground later is still used where it is in contact."""
+    rng = np.random.default_rng(11)
+    cfg = MomentumMPCConfig(horizon=10, linearize_once=True)
+    x0, cop_ref, x_ref, p_feet, contact, _ = _walking_problem(cfg.horizon, cfg.dt, rng)
+    contact = contact[::-1].copy()  # single support first, then double support
+    ctrl = MomentumMPC(cfg)
+    u = ctrl.solve(x0, cop_ref, x_ref, p_feet, contact)
+    np.testing.assert_allclose(u, ctrl.solve_condensed(x0, cop_ref, x_ref, p_feet, contact), atol=1e-8)
+    right = mpc.U_FOOT[RIGHT]
+    assert np.all(u[~contact[:, RIGHT], right] == 0.0)
+    assert np.all(u[contact[:, RIGHT], right.start + 2] > 50.0)
+
+
 def test_riccati_equals_independently_stacked_least_squares():
     """Stack the weighted residuals of the linear model built from the public single-support variants
     (swing-foot inputs removed) by simulating unit inputs, and solve with lstsq."""

@@ -253,10 +253,16 @@ def reference_wrenches(
 
 
 def _linearize_masked(
-    x_bar: np.ndarray, u_bar: np.ndarray, p_feet: np.ndarray, contact: np.ndarray, mass: float
+    x_bar: np.ndarray,
+    u_bar: np.ndarray,
+    p_feet: np.ndarray,
+    contact: np.ndarray,
+    mass: float,
+    mask_inputs: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stacked ``A`` (N, 9, 9), ``B`` (N, 9, 12), ``C`` (N, 2, 9), ``D`` (N, 2, 12) with the inputs of
-    feet out of contact zeroed; see the module docstring for the entries."""
+    """Stacked ``A`` (N, 9, 9), ``B`` (N, 9, 12), ``C`` (N, 2, 9), ``D`` (N, 2, 12); see the module
+    docstring for the entries. The nominal wrench of a foot out of contact is taken as zero, and with
+    ``mask_inputs`` its columns of ``B`` and ``D`` are zeroed too."""
     n = len(x_bar)
     mask = input_mask(contact)
     u_bar = np.where(mask, u_bar, 0.0)
@@ -284,8 +290,9 @@ def _linearize_masked(
         D[:, 1, f.start + 2] = (p[:, 1] - y_bar[:, 1]) / s
         D[:, 0, tau.start + 1] = -1.0 / s
         D[:, 1, tau.start + 0] = 1.0 / s
-    B *= mask[:, None, :]
-    D *= mask[:, None, :]
+    if mask_inputs:
+        B *= mask[:, None, :]
+        D *= mask[:, None, :]
     C = np.zeros((n, N_Y, N_X))  # exactly zero, see the module docstring
     return A, B, C, D
 
@@ -353,7 +360,8 @@ class MomentumMPCConfig:
     linearize_once: bool = False
     """False: stage i linearized at (x_ref[i], u_bar[i], p_feet[i], contact[i]) (time-varying).
     True: one model for all stages, at (x0, u_bar[0], p_feet[0], contact[0]) (the seed's
-    time-invariant form; per-stage contact still removes swing-foot inputs)."""
+    time-invariant form, meant for fixed contacts; per-stage contact still removes swing-foot inputs,
+    a foot lifted at stage 0 keeps its stage-0 position in the model)."""
     mass: float = TOTAL_MASS
     """kg."""
     gravity: float = GRAVITY
@@ -501,7 +509,9 @@ class MomentumMPC:
         u_bar = np.where(mask, u_bar, 0.0)
 
         if cfg.linearize_once:
-            A, B, C, D = _linearize_masked(x0[None], u_bar[:1], p_feet[:1], contact[:1], cfg.mass)
+            A, B, C, D = _linearize_masked(
+                x0[None], u_bar[:1], p_feet[:1], contact[:1], cfg.mass, mask_inputs=False
+            )
             A_k, B_k = discretize(A[0], B[0], cfg.dt, cfg.discretization)
             A_k = np.broadcast_to(A_k, (n, N_X, N_X))
             B_k = np.where(mask[:, None, :], B_k, 0.0)
