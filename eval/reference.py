@@ -190,11 +190,17 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[str, 
     meta = {"gait": asdict(cfg), "dt": args.dt, "replan": args.replan, "duration": ref.duration, "b": ref.b}
     Path(str(args.csv) + ".config.json").write_text(json.dumps(meta, indent=2) + "\n")
     if args.plot is not None:
-        plot(data, ref, args.plot, cfg)
+        plot(data, ref, args.plot, cfg, args.replan)
     return {c: data[:, i] for i, c in enumerate(COLUMNS)}
 
 
-def plot(data: np.ndarray, ref: WalkingReference, path: Path, cfg: GaitConfig) -> None:
+def plot(
+    data: np.ndarray,
+    ref: WalkingReference,
+    path: Path,
+    cfg: GaitConfig,
+    replans: list[tuple[float, float, float]] | None = None,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -211,13 +217,16 @@ def plot(data: np.ndarray, ref: WalkingReference, path: Path, cfg: GaitConfig) -
         ax.plot(t, data[:, col[f"vrp_{a}"]], color="tab:green", lw=1.0, ls="--", label="VRP")
         ax.plot(t, data[:, col[f"dcm_{a}"]], color="tab:red", lw=1.4, label="DCM")
         ax.plot(t, data[:, col[f"com_{a}"]], color="k", lw=1.4, label="CoM")
+        for i, (tr, _, _) in enumerate(replans or []):
+            ax.axvline(tr, color="tab:purple", lw=0.8, ls=":", label="replan" if i == 0 else None)
         ax.set_ylabel(f"{a} [m]")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left", ncol=5, fontsize=8)
+    axes[0].legend(loc="upper left", ncol=6, fontsize=8)
     axes[1].set_xlabel("t [s]  (shaded: single support)")
     axes[0].set_title(
         f"Walking reference: {cfg.n_steps} steps of {cfg.step_length:g} m, width {cfg.step_width:g} m, "
         f"t_ss/t_ds {cfg.t_ss:g}/{cfg.t_ds:g} s, dz {cfg.com_height:g} m"
+        + "".join(f"\nreplanned at {t:g} s to t_ss/t_ds {ss:g}/{ds:g} s" for t, ss, ds in replans or [])
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

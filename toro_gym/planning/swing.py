@@ -15,8 +15,8 @@ The swing is stored as two pieces (up, down), each a ``(6 powers, 6 coordinates)
 coefficients in the piece's own normalised time ``sigma in [0, 1]``. The x, y and angle
 coefficients of the down piece are the whole-swing quintic re-expanded about ``s = f`` (a
 quintic fit to its position, velocity and acceleration at both ends is that polynomial
-exactly). Coefficients in normalised time do not depend on T, so retiming a step (replanning)
-only changes the piece durations.
+exactly; here it is computed by binomial expansion). Coefficients in normalised time do not
+depend on T, so retiming a step (replanning) only changes the piece durations.
 
 Angular velocity and acceleration are returned in the WORLD frame, consistent with the rpy
 angles (R = Rz(yaw) Ry(pitch) Rx(roll))::
@@ -27,6 +27,7 @@ angles (R = Rz(yaw) Ry(pitch) Rx(roll))::
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -57,6 +58,20 @@ def poly_eval(c: np.ndarray, s: float, scale: float = 1.0) -> tuple[np.ndarray, 
     return p, dp * scale, ddp * scale * scale
 
 
+@lru_cache(maxsize=64)
+def _split_rest_to_rest(f: float) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients in sigma of r(f sigma) and r(f + (1 - f) sigma), r the unit rest-to-rest
+    quintic: the whole-swing quintic re-expanded on the up and down pieces (binomial expansion)."""
+    g = 1.0 - f
+    up = REST_TO_REST * f ** np.arange(6)
+    down = np.zeros(6)
+    for j in range(6):
+        down[j] = g**j * sum(REST_TO_REST[k] * math.comb(k, j) * f ** (k - j) for k in range(j, 6))
+    up.flags.writeable = False
+    down.flags.writeable = False
+    return up, down
+
+
 class SwingTrajectory:
     """One swing from ``start`` to ``end`` over ``[t_start, t_start + duration]``."""
 
@@ -79,16 +94,17 @@ class SwingTrajectory:
         self.t_start = float(t_start)
         self.duration = float(duration)
         q0, q1 = start.as_vector(), end.as_vector()
-        whole = REST_TO_REST[:, None] * (q1 - q0)[None, :]  # (6 powers, 6 coords) in s
-        whole[0] = q0
         f = self.apex
+        g = 1.0 - f
+        up_r, down_r = _split_rest_to_rest(f)
+        dq = q1 - q0
+        up = up_r[:, None] * dq[None, :]  # (6 powers, 6 coords) in the piece's own sigma
+        down = down_r[:, None] * dq[None, :]
+        up[0] += q0
+        down[0] += q0
         z_apex = max(q0[2], q1[2]) + self.height
-        up = whole * (f ** np.arange(6))[:, None]  # s = f sigma
         up[:, 2] = REST_TO_REST * (z_apex - q0[2])
         up[0, 2] = q0[2]
-        p, dp, ddp = poly_eval(whole, f)
-        g = 1.0 - f  # s = f + g sigma
-        down = quintic_coefficients(p, dp * g, ddp * g * g, q1, 0.0, 0.0, 1.0)
         down[:, 2] = REST_TO_REST * (q1[2] - z_apex)
         down[0, 2] = z_apex
         self.pieces = (up, down)
