@@ -52,8 +52,9 @@ class CircleSpec:
     radius_m: float = 0.04
     period_s: float = 2.0
     n_circles: int = 2
-    lead_s: float = 1.0
-    """Standing with the reference at the centre before the spiral-in, s."""
+    lead_s: float = 2.0
+    """Standing with the reference at the centre before the spiral-in, s (longer than the LIPM's
+    1.6 s preview, so that both controllers start from rest)."""
     dt: float = 0.01
     """Interval of both controllers and of the metrics, s."""
     com_height: float = 0.87
@@ -195,7 +196,7 @@ def run_cop_circle(
 
 
 def plot(spec: CircleSpec, runs: dict, path: Path) -> None:
-    """CoP and CoM paths (top view, feet drawn) and angular momentum over time."""
+    """CoP path (top view, feet drawn), CoP error, CoM path and angular momentum over time."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -203,7 +204,7 @@ def plot(spec: CircleSpec, runs: dict, path: Path) -> None:
 
     labels = {"": "momentum MPC", "lipm_": "LIPM preview", "angmomcost_": "momentum MPC, k penalized"}
     colors = {"": "C0", "lipm_": "C1", "angmomcost_": "C2"}
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, ax = plt.subplots(1, 4, figsize=(19, 4.6))
     t_ref = np.linspace(0, spec.duration_s, 2000)
     ref = spec.reference(t_ref)
     ax[0].plot(ref[:, 0] * 1e3, ref[:, 1] * 1e3, "k--", lw=1, label="reference")
@@ -215,17 +216,21 @@ def plot(spec: CircleSpec, runs: dict, path: Path) -> None:
                 fill=False, color="0.6",
             )
         )
-    for prefix, (t, play, _) in runs.items():
+    for prefix, (t, play, cop_ref) in runs.items():
+        style = dict(color=colors[prefix], label=labels[prefix])
         cop = play["cop"]
-        ax[0].plot(cop[:, 0] * 1e3, cop[:, 1] * 1e3, color=colors[prefix], lw=1, label=labels[prefix])
+        ax[0].plot(cop[:, 0] * 1e3, cop[:, 1] * 1e3, lw=1, **style)
+        ax[1].plot(t, np.linalg.norm(cop - cop_ref, axis=1) * 1e3, lw=1, **style)
         c = play["x"][:, 0:3]
-        ax[1].plot(c[:, 0] * 1e3, c[:, 1] * 1e3, color=colors[prefix], label=labels[prefix])
-        ax[2].plot(t, np.linalg.norm(play["x"][1:, 6:9], axis=1), color=colors[prefix], label=labels[prefix])
+        ax[2].plot(c[:, 0] * 1e3, c[:, 1] * 1e3, marker="o", markevery=[-1], **style)
+        ax[3].plot(t, np.linalg.norm(play["x"][1:, 6:9], axis=1), **style)
     ax[0].set(title="CoP (top view)", xlabel="x [mm]", ylabel="y [mm]", aspect="equal")
     ax[0].autoscale()
-    ax[1].set(title="CoM (top view)", xlabel="x [mm]", ylabel="y [mm]", aspect="equal")
-    ax[2].set(title="angular momentum about the CoM", xlabel="t [s]", ylabel="|k| [N m s]")
-    ax[2].axvline(spec.circles_start_s, color="0.7", lw=0.8)
+    ax[1].set(title="CoP error (scored after the grey line)", xlabel="t [s]", ylabel="|error| [mm]")
+    ax[2].set(title="CoM (top view, dot: end)", xlabel="x [mm]", ylabel="y [mm]", aspect="equal")
+    ax[3].set(title="angular momentum about the CoM", xlabel="t [s]", ylabel="|k| [N m s]")
+    for a in (ax[1], ax[3]):
+        a.axvline(spec.circles_start_s, color="0.7", lw=0.8)
     for a in ax:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
