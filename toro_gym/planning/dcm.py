@@ -53,7 +53,8 @@ Because everything is linear in the knot values, ``xi(0)`` is affine in that fre
 scalar coefficient (``kappa > 0``: the DCM is the exponentially weighted future average of the
 VRP, ``xi(t) = 1/b int_t^inf exp(-(s-t)/b) v(s) ds``, and the free knot is a positive hat), so it
 is solved exactly. ``anchored_solution`` generalises this: an anchor at time ``t_a`` with given
-``x(t_a)``, ``xi(t_a)`` and ``v(t_a)`` plus up to two free knots and up to two conditions
+``x(t_a)``, ``xi(t_a)`` and ``v(t_a)``, and free waypoint amplitudes (each a column of knot
+weights: one knot, or a hat sampled at the knots it covers) for up to two conditions
 (``xi(t_a)`` and, optionally, ``x(t_K) = V_K``, i.e. the CoM also at rest at the end). Replanning
 (``reference.py``) uses the same anchor at the replanning instant.
 """
