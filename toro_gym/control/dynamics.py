@@ -68,6 +68,7 @@ class CentroidalDynamics:
         self.nu_feet = np.zeros((2, 6))
         self.Jdot_nu_feet = np.zeros((2, 6))
         self.h_g = np.zeros(6)
+        self._J_com = np.zeros((3, nv))
         self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
         self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
         self._zero_a = np.zeros(nv)
@@ -80,31 +81,33 @@ class CentroidalDynamics:
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
         model, data = self.model, self.data
-        pin.computeAllTerms(model, data, q, v)
+        # crba + Coriolis + dCCRBA give M, C (with the joint placements and Jacobians), Ag, dAg and
+        # the CoM; cheaper than computeAllTerms, which also builds terms this controller never uses
+        pin.crba(model, data, q)
         pin.computeCoriolisMatrix(model, data, q, v)
         pin.computeCentroidalMapTimeVariation(model, data, q, v)
         m = self.mass
         R = data.oMi[self.root_joint].rotation
         self.R_c[:] = R
-        J_com = data.Jcom  # 3 x nv, w.r.t. v; J_com[:, 0:3] == R
+        Ag = data.Ag
+        J_com = self._J_com
+        np.multiply(Ag[0:3], 1.0 / m, out=J_com)  # the linear rows of Ag are m J_com
+        np.matmul(Ag, v, out=self.h_g)
         self.x_c[:] = data.com[0]
-        self.xd_c[:] = data.vcom[0]
-        self.omega_c[:] = R @ v[3:6]
+        np.multiply(self.h_g[0:3], 1.0 / m, out=self.xd_c)
+        np.matmul(R, v[3:6], out=self.omega_c)
         self.nu[0:3] = self.xd_c
         self.nu[3:6] = self.omega_c
         self.nu[6:] = v[6:]
-        self.h_g[:] = data.hg.vector
 
         # T^-1 = I + Delta (rows 0:6): xdot part [R^T, -R^T J_w R^T, -R^T J_q], omega part [0, R^T, 0]
-        D = self.Delta
-        D[:] = 0.0
+        D = self.Delta  # entries outside the blocks below stay zero
         np.subtract(R.T, _I3, out=D[0:3, 0:3])
         D[0:3, 3:6] = -R.T @ J_com[:, 3:6] @ R.T
         D[0:3, 6:] = -R.T @ J_com[:, 6:]
         D[3:6, 3:6] = D[0:3, 0:3]
         # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
-        self.Tdot[0:3] = data.dAg[0:3] / m
-        self.Tdot[3:6] = 0.0
+        np.multiply(data.dAg[0:3], 1.0 / m, out=self.Tdot[0:3])
         self.Tdot[3:6, 3:6] = R @ pin.skew(v[3:6])
 
         M = self.M_pin  # pinocchio fills the upper triangle only

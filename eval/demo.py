@@ -1,0 +1,104 @@
+"""The main job: the model-based walking controller on every terrain, with a report.
+
+    python -m eval.demo [--out out/demo] [--seconds 12] [--terrains flat rough ...]
+
+For each terrain it runs the paper's experiment (:mod:`toro_gym.scenarios`, the baseline
+controller, seed 0), writes the rollout metrics (``<terrain>.json``), a rendered frame
+(``<terrain>.png``, offscreen with ``MUJOCO_GL=egl``), the tracking plot
+(``<terrain>_tracking.png``) and a summary table (``report.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from eval.figures import plot_tracking  # noqa: E402
+from toro_gym.scenarios import default_config  # noqa: E402
+from toro_gym.sim import run_closed_loop  # noqa: E402
+from toro_gym.terrain import TERRAINS  # noqa: E402
+
+COLUMNS = (
+    ("fell", "fell"),
+    ("distance_m", "distance [m]"),
+    ("steps_taken", "steps"),
+    ("dcm_err_mean_mm", "DCM err mean x/y [mm]"),
+    ("com_err_mean_mm", "CoM err mean x/y [mm]"),
+    ("touchdown_err_max_cm", "touchdown err max [cm]"),
+    ("tau_max_jump_Nm", "max torque jump [N m]"),
+    ("rtf", "real-time factor"),
+)
+
+
+class FrameGrabber:
+    """Keeps one offscreen frame of the robot at a chosen simulated time."""
+
+    def __init__(self, at_s: float, width: int = 640, height: int = 480):
+        self.at_s, self.size = at_s, (height, width)
+        self.frame = None
+
+    def __call__(self, loop) -> None:
+        if self.frame is not None or loop.t < self.at_s:
+            return
+        import mujoco
+
+        renderer = mujoco.Renderer(loop.model, height=self.size[0], width=self.size[1])
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        cam.trackbodyid = loop.model.body("pelvis").id
+        cam.distance, cam.elevation, cam.azimuth = 3.5, -15.0, 135.0
+        renderer.update_scene(loop.data, cam)
+        self.frame = renderer.render().copy()
+        renderer.close()
+
+
+def fmt(value) -> str:
+    if isinstance(value, list):
+        return " / ".join(f"{v:.1f}" for v in value)
+    if isinstance(value, float):
+        return f"{value:.2f}"
+    return str(value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.demo", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("out/demo"))
+    p.add_argument("--seconds", type=float, default=12.0)
+    p.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    import imageio.v2 as imageio
+
+    rows = []
+    for terrain in args.terrains:
+        cfg = default_config(terrain, args.seconds)
+        grab = FrameGrabber(at_s=0.6 * args.seconds)
+        metrics, rec, _ = run_closed_loop(cfg, args.seconds, seed=0, frame_callback=grab)
+        result = {"terrain": terrain, "seed": 0, "policy": "baseline", **metrics}
+        (args.out / f"{terrain}.json").write_text(json.dumps(result, indent=2) + "\n")
+        if grab.frame is not None:
+            imageio.imwrite(args.out / f"{terrain}.png", grab.frame)
+        plot_tracking(rec, args.out / f"{terrain}_tracking.png", title=f"{terrain}, baseline, seed 0")
+        rows.append(result)
+        print(f"{terrain:9s} fell={metrics['fell']} distance={metrics['distance_m']:.2f} m "
+              f"dcm_err={fmt(metrics['dcm_err_mean_mm'])} mm rtf={metrics['rtf']:.2f}")
+    lines = [
+        f"# toro_gym demo: the baseline controller, {args.seconds:g} s per terrain, seed 0",
+        "",
+        "| terrain | " + " | ".join(c[1] for c in COLUMNS) + " |",
+        "|---" * (len(COLUMNS) + 1) + "|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['terrain']} | " + " | ".join(fmt(r[c[0]]) for c in COLUMNS) + " |")
+    lines += ["", "Frames: `<terrain>.png`; tracking plots: `<terrain>_tracking.png`."]
+    (args.out / "report.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
