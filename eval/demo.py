@@ -17,10 +17,11 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from toro_gym.terrain import TERRAINS  # noqa: E402
+
 from eval.figures import plot_tracking  # noqa: E402
 from toro_gym.scenarios import default_config  # noqa: E402
 from toro_gym.sim import run_closed_loop  # noqa: E402
-from toro_gym.terrain import TERRAINS  # noqa: E402
 
 COLUMNS = (
     ("fell", "fell"),

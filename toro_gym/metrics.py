@@ -80,6 +80,11 @@ def touchdown_errors(rec: Recorder) -> np.ndarray:
     return np.asarray(errs)
 
 
+def _rms_norm(x: np.ndarray) -> float:
+    """RMS of the row norms of ``x`` (n, 3); 0 for no rows."""
+    return float(np.sqrt(np.mean(np.sum(x**2, axis=1)))) if x.size else 0.0
+
+
 def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: float) -> dict:
     """The ``eval.rollout`` JSON metrics (units in the key names)."""
     k = rec.k
@@ -113,8 +118,8 @@ def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: 
         "com_err_max_mm": com_err.max(axis=0).tolist() if k else [0.0, 0.0],
         "touchdown_err_max_cm": float(td.max() * 100) if td.size else 0.0,
         "tau_max_jump_Nm": tau_jump,
-        "stance_foot_angvel_rms": float(np.sqrt(np.mean(np.sum(stance_w**2, axis=1)))) if stance_w.size else 0.0,
-        "stance_foot_vel_rms": float(np.sqrt(np.mean(np.sum(stance_v**2, axis=1)))) if stance_v.size else 0.0,
+        "stance_foot_angvel_rms": _rms_norm(stance_w),
+        "stance_foot_vel_rms": _rms_norm(stance_v),
         "qp_nonoptimal": int(np.count_nonzero(rec.view("qp_nonoptimal"))),
         "torque_clipped_ticks": int(np.count_nonzero(rec.view("clipped"))),
         "controller_us_median": float(np.median(us)) if k else 0.0,

@@ -18,10 +18,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from toro_gym._validate import check_choice, check_range
 from toro_gym.planning.footsteps import GaitConfig
 from toro_gym.sim import SimConfig
 from toro_gym.terrain import TERRAINS, TerrainConfig
-from toro_gym._validate import check_choice, check_range
 
 GAITS: dict[str, dict[str, float]] = {
     "flat": dict(step_length=0.15, t_ss=0.7, t_ds=0.3, step_height=0.05),

@@ -27,9 +27,9 @@ from toro_gym.constants import (
     CONTROL_DT,
     FOOT_SITES,
     LEFT,
-    RIGHT,
     LEG_JOINTS,
     NECK_JOINTS,
+    RIGHT,
     TORQUE_JOINTS,
 )
 from toro_gym.control.dynamics import CentroidalDynamics
@@ -94,7 +94,9 @@ class SimConfig:
     def __post_init__(self) -> None:
         o = "SimConfig"
         check_choice(o, "base_estimator", self.base_estimator, ("ideal",))
-        for name in ("base_noise_pos", "base_noise_vel", "base_noise_angvel", "joint_noise_pos", "joint_noise_vel"):
+        for name in ("base_noise_pos", "base_noise_vel", "base_noise_angvel"):
+            check_range(o, name, getattr(self, name), 0.0, 1.0)
+        for name in ("joint_noise_pos", "joint_noise_vel"):
             check_range(o, name, getattr(self, name), 0.0, 1.0)
 
 
@@ -107,7 +109,7 @@ class ClosedLoop:
         self.terrain_info = add_terrain(spec, config.terrain, seed)
         self.model = spec.compile()
         if abs(self.model.opt.timestep - CONTROL_DT) > 1e-12:
-            raise ValueError(f"MJCF timestep {self.model.opt.timestep} s must equal the control tick {CONTROL_DT} s")
+            raise ValueError(f"MJCF timestep {self.model.opt.timestep} must equal the tick {CONTROL_DT} s")
         self.data = mujoco.MjData(self.model)
         self.pin_model = load_pinocchio_model()
         self.bridge = StateBridge(self.model, self.pin_model)

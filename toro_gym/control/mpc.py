@@ -404,7 +404,7 @@ class MomentumMPC:
 
     ``solve`` returns the planned inputs (N, 12); after it, ``x_pred`` (N+1, 9) and ``cop_pred``
     (N, 2) hold the linear prediction and ``K`` (N, 12, 9) the Riccati feedback gains
-    (``u_i = u_plan_i + K_i (x_i - x_pred_i)``)."""
+    (``u_i = u_plan_i + K_i (x_i - x_pred_i)``); these are buffers overwritten by the next solve."""
 
     def __init__(self, config: MomentumMPCConfig | None = None) -> None:
         self.config = config or MomentumMPCConfig()
