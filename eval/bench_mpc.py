@@ -12,6 +12,9 @@ off the reference), the MPC's own interval ``dt = 0.02 s``. Figures (median of `
   ``dt / CONTROL_DT`` = 20 ticks of the 1 kHz loop (budget 100 µs);
 * ``kf_predict_us``, ``kf_update_us``, ``kf_tick_us`` (both): :class:`MomentumKF`.
 
+Run as a script it sets ``OPENBLAS_NUM_THREADS=1`` (unless set) before numpy loads; imported after
+numpy, the figures are those of whatever BLAS threading the process has.
+
     python -m eval.bench_mpc [--reps 200] [--json OUT]
 """
 
@@ -19,15 +22,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
+# Small dense BLAS calls and OpenBLAS worker threads contend on a loaded 2-core machine (the
+# condensed solve runs 30-100x slower with 2 threads); the loop is meant to run single-threaded.
+# Takes effect only if numpy is not imported yet (``python -m eval.bench_mpc``).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from toro_gym.constants import CONTROL_DT, RIGHT, TOTAL_MASS
-from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
-from toro_gym.estimation.momentum_kf import MomentumKF
+import numpy as np  # noqa: E402
+
+from toro_gym.constants import CONTROL_DT, RIGHT, TOTAL_MASS  # noqa: E402
+from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig  # noqa: E402
+from toro_gym.estimation.momentum_kf import MomentumKF  # noqa: E402
 
 
 def _median_us(fn: Callable[[], object], reps: int) -> float:
