@@ -16,3 +16,4 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   touch "$stamp"
 fi
 export MUJOCO_GL=${MUJOCO_GL:-egl}
+export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}

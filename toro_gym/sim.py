@@ -43,6 +43,14 @@ from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
 from toro_gym.terrain import TerrainConfig, add_terrain
 
 
+LOOP_MPC = MomentumMPCConfig(w_com=1e6, w_linmom=1e2)
+"""The MPC weights of the closed loop. The MPC's own defaults trade 1 cm of CoM error against 1 cm
+of CoP error, which in the loop (the WBC tracks the MPC's plan, re-solved from the measured state)
+leaves a slow CoM drift: flat walk, 6 x 0.15 m at 0.7/0.3 s, mean DCM error 6.7 / 14.8 mm (x / y).
+Weighting the CoM (1 mm ~ 1) and linear momentum (0.1 kg m/s ~ 1) higher gives 0.3 / 0.2 mm
+(measured with ``eval.rollout --terrain flat --steps 6 --seconds 10``)."""
+
+
 @dataclass(frozen=True)
 class Push:
     """A horizontal force on the torso: ``force`` (N, world x and y) from ``t`` (s) for ``duration`` (s)."""
@@ -75,7 +83,7 @@ class SimConfig:
     gait: GaitConfig | None = None
     """Walking parameters; ``None`` balances in place without stepping."""
     wbc: WBCConfig = field(default_factory=WBCConfig)
-    mpc: MomentumMPCConfig | None = field(default_factory=MomentumMPCConfig)
+    mpc: MomentumMPCConfig | None = field(default_factory=lambda: LOOP_MPC)
     """The momentum MPC in the loop (:mod:`toro_gym.control.mpc_tracking`); ``None`` runs the paper's
     controller alone (``eval.rollout --no-mpc``)."""
     pushes: tuple[Push, ...] = ()
