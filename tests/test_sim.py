@@ -1,0 +1,113 @@
+"""The closed loop in MuJoCo: standing, pushes, a few walking steps, sensors, transitions (25)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from toro_gym.constants import GRAVITY, TOTAL_MASS
+from toro_gym.scenarios import default_config
+from toro_gym.sim import ClosedLoop, Push, SimConfig, run_closed_loop
+
+MG = TOTAL_MASS * GRAVITY
+
+
+def contact_wrench_at_soles(loop: ClosedLoop) -> np.ndarray:
+    """Ground truth: MuJoCo's contact forces on each foot, as a wrench at its sole centre (world)."""
+    m, d = loop.model, loop.data
+    out = np.zeros((2, 6))
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        bodies = (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2])
+        for foot in (0, 1):
+            body = loop.foot_body_ids[foot]
+            if body not in bodies:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = c.frame.reshape(3, 3)
+            f_world = frame.T @ f6[0:3]  # force on geom2 in the contact frame -> world
+            if bodies[0] == body:
+                f_world = -f_world
+            r = c.pos - d.site_xpos[loop.sole_site_ids[foot]]
+            out[foot, 0:3] += f_world
+            out[foot, 3:6] += np.cross(r, f_world)
+    return out
+
+
+@pytest.fixture(scope="module")
+def standing():
+    metrics, rec, loop = run_closed_loop(SimConfig(), 2.0, seed=0)
+    return metrics, rec, loop
+
+
+def test_standing_balances_and_carries_the_weight(standing):
+    metrics, rec, loop = standing
+    assert not metrics["fell"]
+    assert metrics["com_err_max_mm"][0] < 5 and metrics["com_err_max_mm"][1] < 5
+    # the commanded wrenches carry m g (the CoM task (11) at rest)
+    fz = rec.view("f_grf")[-500:, :, 2].sum(axis=1)
+    np.testing.assert_allclose(fz.mean(), MG, rtol=0.01)
+    assert metrics["qp_nonoptimal"] == 0
+
+
+def test_ankle_ft_matches_contact_forces(standing):
+    """The F/T conversion (ankle sensor -> ground reaction at the sole) against MuJoCo's contacts."""
+    _, _, loop = standing
+    truth = contact_wrench_at_soles(loop)
+    np.testing.assert_allclose(loop.ft_wrench[:, 0:3], truth[:, 0:3], atol=0.02 * MG)
+    np.testing.assert_allclose(loop.ft_wrench[:, 3:6], truth[:, 3:6], atol=2.0)
+    np.testing.assert_allclose(loop.ft_wrench[:, 2].sum(), MG, rtol=0.02)
+
+
+def test_survives_a_sagittal_push():
+    cfg = dataclasses.replace(SimConfig(), pushes=(Push(0.5, (150.0, 0.0), 0.1),))
+    metrics, rec, _ = run_closed_loop(cfg, 3.0, seed=0)
+    assert not metrics["fell"]
+    assert np.abs(rec.view("com")[-1, :2] - rec.view("com_ref")[-1, :2]).max() < 0.02
+
+
+def test_walks_a_few_steps_and_honours_transition_bounds():
+    """Three paper steps on flat ground; during every transition window the normal force lies in the
+    blended interval of (25) between the impedance force and [f_min, f_max]."""
+    cfg = default_config("flat", 5.2, n_steps=3)
+    loop = ClosedLoop(cfg, seed=0)
+    qp = cfg.wbc.qp
+    checked = 0
+    for _ in range(5200):
+        loop.tick()
+        out = loop.wbc.out
+        for i in (0, 1):
+            a = loop.wbc._alpha[i]
+            if 0.0 < a < 1.0:
+                R = loop.dyn.R_feet[i]
+                fz = (R.T @ out.f_grf[i, 0:3])[2]
+                fz_imp = (R.T @ out.w_imp_feet[i, 0:3])[2]
+                lo = a * qp.f_min + (1 - a) * fz_imp
+                hi = a * qp.f_max + (1 - a) * fz_imp
+                assert lo - 1e-6 * qp.f_max <= fz <= hi + 1e-6 * qp.f_max
+                checked += 1
+        assert not loop.fell()
+    assert checked > 300  # 3 steps x 2 windows x 100 ticks
+    pos = loop.dyn.p_feet
+    assert pos[:, 0].min() > 0.3  # both feet moved forward 3 x 0.15 m (first foot 2 steps, last 1)
+
+
+def test_same_seed_same_rollout():
+    cfg = dataclasses.replace(SimConfig(), base_noise_vel=0.01, joint_noise_vel=0.01)
+    a = run_closed_loop(cfg, 0.3, seed=3)[1].view("com").copy()
+    b = run_closed_loop(cfg, 0.3, seed=3)[1].view("com").copy()
+    c = run_closed_loop(cfg, 0.3, seed=4)[1].view("com").copy()
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0
+
+
+def test_push_parsing_errors_name_the_field():
+    assert Push.parse("1.0,150,0,0.1") == Push(1.0, (150.0, 0.0), 0.1)
+    with pytest.raises(ValueError, match="t,Fx,Fy,duration"):
+        Push.parse("1.0,150")
+    with pytest.raises(ValueError, match="Push.duration"):
+        Push(1.0, (1.0, 0.0), -0.1)
