@@ -4,8 +4,16 @@ weights."""
 
 from __future__ import annotations
 
+import os
 from importlib.resources import files
 from pathlib import Path
+
+# The controller's matrices are small (<= 33 x 33): BLAS threads only add synchronization, and on a
+# busy 2-core machine they slow numpy 10-100x. Effective when toro_gym is imported before numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from gymnasium.envs.registration import register, registry
 
 ASSETS_DIR: Path = Path(str(files("toro_gym.assets")))
 """Root of the shipped assets (robot MJCF, policies); valid in an installed package."""
@@ -13,4 +21,38 @@ ASSETS_DIR: Path = Path(str(files("toro_gym.assets")))
 ROBOT_XML: Path = ASSETS_DIR / "robot" / "toro.xml"
 """The TORO-like humanoid's MJCF: the one model MuJoCo and pinocchio both load."""
 
-__all__ = ["ASSETS_DIR", "ROBOT_XML"]
+# ---------------------------------------------------------------------------- env registration
+WALK_EPISODE_SECONDS = 20.0
+"""Default simulated episode length of the walking envs, s."""
+WALK_POLICY_DT = 0.02
+"""Default env step, s: the momentum MPC's interval, so every action lands on an MPC solve."""
+WALK_MAX_EPISODE_STEPS = round(WALK_EPISODE_SECONDS / WALK_POLICY_DT)
+"""``TimeLimit`` of every id (1000 steps = 20 s at 20 ms); pass ``max_episode_steps`` to
+``gym.make`` together with a different ``episode_seconds`` or ``policy_dt``."""
+
+WALK_TERRAINS = ("flat", "rough", "gravel", "grass", "mattress", "mixed")
+"""The ``terrain`` values of ``toro_gym/Walk-v0`` (``toro_gym.terrain.TERRAINS``)."""
+
+ENV_IDS: dict[str, dict] = {
+    "toro_gym/Walk-v0": {},
+    **{f"toro_gym/Walk{t.capitalize()}-v0": {"terrain": t} for t in WALK_TERRAINS},
+}
+"""Every registered id and its kwargs; ``WalkMixed-v0`` also turns the challenge on."""
+ENV_IDS["toro_gym/WalkMixed-v0"] = {"terrain": "mixed", "challenge": True}
+
+
+def _register_envs() -> None:
+    """Register every id once (lazy string entry point; importing toro_gym again is a no-op)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in registry:
+            register(
+                id=env_id,
+                entry_point="toro_gym.envs.walk:WalkEnv",
+                max_episode_steps=WALK_MAX_EPISODE_STEPS,
+                kwargs=dict(kwargs),
+            )
+
+
+_register_envs()
+
+__all__ = ["ASSETS_DIR", "ENV_IDS", "ROBOT_XML", "WALK_TERRAINS"]

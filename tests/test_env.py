@@ -1,0 +1,367 @@
+"""The Gymnasium env ``toro_gym/Walk-v0`` and its per-terrain ids.
+
+Ground truths: ``toro_gym.sim.run_closed_loop`` (what ``eval.rollout --policy baseline`` runs) for a
+zero-action episode; the per-tick ``Recorder`` for the reward terms; statics (a standing robot's
+feet carry m g) for the observation; the action formulas for the planner's timing and the MPC's
+weights. Episodes are short and steps few ticks where the test allows.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import toro_gym
+from toro_gym.constants import CONTROL_DT, GRAVITY, TOTAL_MASS
+from toro_gym.control.mpc import WEIGHT_GROUPS
+from toro_gym.envs.walk import ACTION_NAMES, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv
+from toro_gym.scenarios import default_config
+from toro_gym.sim import run_closed_loop
+from toro_gym.terrain import TERRAINS
+
+ROOT = Path(__file__).resolve().parents[1]
+IDS = tuple(toro_gym.ENV_IDS)
+TIMING_KEYS = ("controller_us_median", "controller_us_p99", "rtf")  # wall-clock figures
+
+
+def make(env_id: str = "toro_gym/WalkFlat-v0", **kw) -> gym.Env:
+    kw.setdefault("episode_seconds", 2.0)
+    return gym.make(env_id, **kw)
+
+
+def obs_block(env: gym.Env, obs: np.ndarray, name: str) -> np.ndarray:
+    names = env.unwrapped.observation_names
+    idx = [i for i, n in enumerate(names) if n == name or n.startswith(name + "[")]
+    return obs[idx]
+
+
+# ---------------------------------------------------------------------------- registration
+def test_every_id_is_registered_lazily_with_a_time_limit():
+    assert set(toro_gym.WALK_TERRAINS) == set(TERRAINS)
+    assert len(IDS) == 7
+    for env_id in IDS:
+        spec = gym.spec(env_id)
+        assert spec.entry_point == "toro_gym.envs.walk:WalkEnv"
+        assert spec.max_episode_steps == round(toro_gym.WALK_EPISODE_SECONDS / toro_gym.WALK_POLICY_DT)
+    assert gym.spec("toro_gym/WalkMattress-v0").kwargs == {"terrain": "mattress"}
+    assert gym.spec("toro_gym/WalkMixed-v0").kwargs == {"terrain": "mixed", "challenge": True}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # re-registering would warn "Overriding environment"
+        importlib.reload(toro_gym)
+    env = gym.make("toro_gym/Walk-v0", terrain="grass", episode_seconds=1.0)
+    assert env.unwrapped.terrain == "grass" and env.spec.max_episode_steps == 1000
+    assert env.unwrapped.challenge == ChallengeConfig()
+    mixed = gym.make("toro_gym/WalkMixed-v0", episode_seconds=1.0)
+    assert mixed.unwrapped.challenge == ChallengeConfig.default()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_and_sb3_env_checkers(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make(env_id, policy_dt=0.005)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3 reports problems as warnings
+        sb3.check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+# ---------------------------------------------------------------------------- zero action = baseline
+@pytest.mark.parametrize("terrain,seed", [("flat", 3), ("mattress", 1)])
+def test_zero_action_episode_reproduces_the_baseline_rollout(terrain, seed):
+    seconds = 2.5
+    env = gym.make("toro_gym/Walk-v0", terrain=terrain, episode_seconds=seconds, record=True)
+    env.reset(seed=seed)
+    steps = 0
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
+        steps += 1
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and steps == round(seconds / 0.02)
+    metrics, rec, loop = run_closed_loop(default_config(terrain, seconds), seconds, seed)
+    env_metrics = env.unwrapped.rollout_metrics()
+    for key, value in metrics.items():
+        if key not in TIMING_KEYS:
+            assert env_metrics[key] == value, key
+    env_rec = env.unwrapped.recorder
+    for name in ("com", "dcm", "feet", "tau", "f_grf"):
+        np.testing.assert_array_equal(env_rec.view(name), rec.view(name), err_msg=name)
+    np.testing.assert_array_equal(env.unwrapped.loop.data.qpos, loop.data.qpos)
+    assert info["distance_m"] == pytest.approx(metrics["distance_m"], abs=1e-5)  # from reset, not tick 1
+    assert info["sim_time_s"] == pytest.approx(seconds)
+
+
+# ---------------------------------------------------------------------------- determinism
+def rollout(env: gym.Env, seed: int, n: int) -> list:
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = [obs]
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        out += [obs, r, info["dcm"], info["termination_reason"]]
+        if term or trunc:
+            break
+    return out
+
+
+def test_same_seed_same_trajectory_with_the_challenge_on():
+    a = make("toro_gym/WalkMixed-v0", policy_dt=0.01)
+    b = make("toro_gym/WalkMixed-v0", policy_dt=0.01)
+    ra, rb = rollout(a, 7, 30), rollout(b, 7, 30)
+    assert len(ra) == len(rb)
+    for x, y in zip(ra, rb):
+        np.testing.assert_array_equal(x, y)
+    cfg_a = a.unwrapped.sim_config
+    assert cfg_a == b.unwrapped.sim_config and cfg_a.pushes and cfg_a.base_noise_pos > 0
+    np.testing.assert_array_equal(a.unwrapped.loop.model.body_mass, b.unwrapped.loop.model.body_mass)
+    rollout(b, 8, 1)
+    assert b.unwrapped.sim_config.pushes != cfg_a.pushes  # another seed, other draws
+
+
+# ---------------------------------------------------------------------------- random actions
+def test_5000_random_action_steps_across_all_ids():
+    total = 0
+    rng = np.random.default_rng(0)
+    for k, env_id in enumerate(IDS):
+        env = make(env_id, episode_seconds=0.8, policy_dt=0.001)
+        n = 5000 // len(IDS) + (1 if k < 5000 % len(IDS) else 0)
+        obs, _ = env.reset(seed=k)
+        for _ in range(n):
+            action = rng.uniform(-1.3, 1.3, len(ACTION_NAMES)).astype(np.float32)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += 1
+            assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+            assert math.isfinite(reward)
+            assert reward == pytest.approx(math.fsum(info[f"reward_{t}"] for t in REWARD_TERMS), abs=1e-12)
+            assert info["action_clipped"] == int(np.count_nonzero(np.abs(action) > 1.0))
+            assert info["error"] == "", info["error"]
+            if terminated or truncated:
+                obs, _ = env.reset()
+        env.close()
+    assert total == 5000
+
+
+# ---------------------------------------------------------------------------- actions, observation, reward
+def test_action_sets_the_planner_timing_and_the_mpc_weights():
+    env = make(episode_seconds=4.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    nominal = u.loop.reference.t_ss, u.loop.reference.t_ds
+    a = np.array([0.5, -0.5, 1.0, -1.0, 0.25, 0.0, -0.5], np.float32)
+    obs, *_ = env.step(a)
+    ref = u.loop.reference
+    # at t = 0.02 s every step is still upcoming
+    assert ref.t_ss == pytest.approx([0.7 * 1.15] * len(nominal[0]), abs=0.5e-3)
+    assert ref.t_ds == pytest.approx([0.3 * 0.85] * len(nominal[1]), abs=0.5e-3)
+    cfg = u.loop.cfg.mpc
+    base = dict(cop=cfg.w_cop, com=cfg.w_com, linmom=cfg.w_linmom, angmom=cfg.w_angmom, effort=cfg.w_effort)
+    weights = u.loop.mpc.mpc.weights
+    for g, x in zip(WEIGHT_GROUPS, a[2:]):
+        assert weights[g] == pytest.approx(base[g] * 10.0 ** float(x), rel=1e-6)
+    np.testing.assert_allclose(obs_block(env, obs, "weights"), a[2:], atol=1e-6)
+    np.testing.assert_allclose(obs_block(env, obs, "timing"), a[:2], atol=1e-3 / (0.3 * 0.3))
+    np.testing.assert_array_equal(obs_block(env, obs, "prev_action"), a)
+    env.step(np.zeros(7, np.float32))  # back to the nominal timing, weights 1
+    assert u.loop.mpc.mpc.weights == pytest.approx(base)
+    assert info_timing(u) == pytest.approx((0.7, 0.3))
+
+
+def info_timing(u: WalkEnv) -> tuple[float, float]:
+    return u._n_cmd[0] * CONTROL_DT, u._n_cmd[1] * CONTROL_DT
+
+
+def test_standing_observation_obeys_statics():
+    env = make()
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (OBS_SIZE,)
+    for _ in range(15):  # 0.3 s: settled in the initial double support (1 s)
+        obs, _, _, _, info = env.step(np.zeros(7, np.float32))
+    np.testing.assert_allclose(obs_block(env, obs, "gravity_torso"), [0, 0, -1], atol=0.02)
+    fz = obs_block(env, obs, "wrench_left")[2] + obs_block(env, obs, "wrench_right")[2]
+    assert fz == pytest.approx(1.0, abs=0.05)  # the soles carry m g
+    np.testing.assert_array_equal(obs_block(env, obs, "contact"), [1, 1])
+    assert info["contact_left"] and info["contact_right"] and not info["fell"]
+    assert info["wrench_left"][2] + info["wrench_right"][2] == pytest.approx(TOTAL_MASS * GRAVITY, rel=0.05)
+
+
+def test_reward_terms_against_the_per_tick_log():
+    env = make(episode_seconds=3.0, record=True, policy_dt=0.05)
+    env.reset(seed=0)
+    u = env.unwrapped
+    rng = np.random.default_rng(1)
+    w = u.reward_weights
+    for _ in range(40):
+        k0 = u.recorder.k
+        x0 = float(u.loop.data.subtree_com[u.loop.pelvis_id][0])
+        _, reward, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, 7).astype(np.float32))
+        rec, k1 = u.recorder, u.recorder.k
+        seconds = (k1 - k0) * CONTROL_DT
+        assert info["reward_alive"] == pytest.approx(w["alive"] * seconds, rel=1e-12)
+        e = rec.dcm[k0:k1, :2] - rec.dcm_ref[k0:k1, :2]
+        dcm = np.linalg.norm(e, axis=1).sum() * CONTROL_DT / 0.01
+        assert info["reward_dcm"] == pytest.approx(-w["dcm"] * dcm, rel=1e-9)
+        lo = max(k0 - 1, 0)
+        jumps = np.abs(np.diff(rec.tau[lo:k1], axis=0)).max(axis=1)
+        assert info["tau_max_jump"] == pytest.approx(jumps.max(), rel=1e-12)
+        jump = jumps.sum() * CONTROL_DT / 10.0
+        assert info["reward_torque_jump"] == pytest.approx(-w["torque_jump"] * jump)
+        dx = float(u.loop.data.subtree_com[u.loop.pelvis_id][0]) - x0
+        lo_t, hi_t = u._walk_window
+        walking = max(0.0, min(k1, hi_t / CONTROL_DT) - max(k0, lo_t / CONTROL_DT)) * CONTROL_DT
+        assert info["reward_progress"] == pytest.approx(w["progress"] * min(dx, u.v_nom * walking) / u.v_nom)
+        assert info["reward_energy"] < 0.0
+        assert reward == pytest.approx(sum(info[f"reward_{t}"] for t in REWARD_TERMS), abs=1e-12)
+        if term or trunc:
+            break
+
+
+# ---------------------------------------------------------------------------- episode end
+def test_a_hard_push_terminates_with_a_fall():
+    push = dict(push_force=1500.0, push_duration=0.3, push_interval=0.2, push_start=0.5,
+                terrain_scale=0.0, mass_scale=0.0, friction_scale=0.0, sensor_noise=0.0)
+    env = make(challenge=push, episode_seconds=4.0)
+    env.reset(seed=0)
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(np.zeros(7, np.float32))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated
+    assert info["termination_reason"] == "fell" and info["fell"]
+    assert info["sim_time_s"] < 4.0
+
+
+def test_simulation_errors_and_divergence_end_the_episode_without_raising():
+    env = make()
+    env.reset(seed=0)
+    u = env.unwrapped
+
+    def broken_tick():
+        raise FloatingPointError("synthetic failure")
+
+    u.loop.tick = broken_tick
+    _, reward, terminated, _, info = env.step(np.zeros(7, np.float32))
+    assert terminated and info["termination_reason"] == "error" and "synthetic failure" in info["error"]
+    assert math.isfinite(reward)
+    env.reset(seed=0)
+    u.loop.data.qvel[:] = np.nan
+    obs, reward, terminated, _, info = env.step(np.zeros(7, np.float32))
+    assert terminated and info["termination_reason"] == "diverged"
+    assert np.isfinite(obs).all() and math.isfinite(reward)
+
+
+def test_truncation_by_time_limit_and_by_episode_seconds():
+    env = gym.make("toro_gym/WalkFlat-v0", episode_seconds=2.0, max_episode_steps=3)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(7, np.float32))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+    env = make(episode_seconds=0.1)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(7, np.float32))[3] for _ in range(5)]
+    assert flags == [False] * 4 + [True]
+
+
+# ---------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("bad", [[np.nan] + [0.0] * 6, [0.0] * 6 + [np.inf], [0.0] * 6])
+def test_non_finite_or_misshapen_action_raises(bad):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array(bad, np.float32))
+
+
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(terrain="ice"), "terrain"),
+        (dict(episode_seconds=0.0), "episode_seconds"),
+        (dict(policy_dt=0.0105), "policy_dt"),
+        (dict(policy_dt=2.0), "policy_dt"),
+        (dict(timing_range=0.95), "timing_range"),
+        (dict(weight_decades=-1.0), "weight_decades"),
+        (dict(w_dcm=-1.0), "w_dcm"),
+        (dict(challenge={"push_force": -5.0}), "push_force"),
+        (dict(challenge={"gust": 1.0}), "gust"),
+        (dict(challenge="yes"), "challenge"),
+        (dict(render_mode="video"), "render_mode"),
+        (dict(width=8), "width"),
+        (dict(blas_threads=0), "blas_threads"),
+    ],
+)
+def test_invalid_kwargs_raise_naming_the_argument_and_its_range(kwargs, field):
+    with pytest.raises(ValueError, match=field) as err:
+        WalkEnv(**kwargs)
+    assert "must be" in str(err.value) or "valid" in str(err.value)
+
+
+# ---------------------------------------------------------------------------- rendering
+def test_rgb_array_frames():
+    env = make(render_mode="rgb_array", width=96, height=64)
+    env.reset(seed=0)
+    try:
+        frame = env.render()
+    except Exception as err:  # no offscreen GL on this machine
+        pytest.skip(f"offscreen rendering unavailable: {err}")
+    assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+    env.step(np.zeros(7, np.float32))
+    assert env.render().shape == (64, 96, 3)
+    assert env.metadata["render_fps"] == 50
+    env.close()
+
+
+# ---------------------------------------------------------------------------- vector envs
+def test_gymnasium_async_vector_env_with_spawn():
+    envs = gym.make_vec(
+        "toro_gym/WalkFlat-v0", num_envs=2, vectorization_mode="async",
+        vector_kwargs={"context": "spawn"}, episode_seconds=1.0, policy_dt=0.01,
+    )
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        assert obs.shape == (2, OBS_SIZE)
+        obs, reward, *_ = envs.step(np.zeros((2, 7), np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(reward).all()
+    finally:
+        envs.close()
+
+
+def test_sb3_subproc_vec_env_spawn_and_forkserver_and_async_forkserver(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    script = textwrap.dedent(
+        """
+        import numpy as np, gymnasium as gym
+        import toro_gym  # registers the ids in every worker too (spawn and forkserver re-import main)
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        if __name__ == "__main__":
+            kw = dict(episode_seconds=1.0, policy_dt=0.01)
+            for method in ("spawn", "forkserver"):
+                venv = make_vec_env("toro_gym/WalkFlat-v0", n_envs=2, env_kwargs=kw,
+                                    vec_env_cls=SubprocVecEnv, vec_env_kwargs=dict(start_method=method))
+                obs = venv.reset()
+                obs, reward, done, info = venv.step(np.zeros((2, 7), np.float32))
+                assert obs.shape == (2, 51) and np.isfinite(reward).all(), method
+                venv.close()
+            envs = gym.vector.AsyncVectorEnv(
+                [lambda: gym.make("toro_gym/WalkGrass-v0", **kw)] * 2, context="forkserver")
+            obs, _ = envs.reset(seed=0)
+            envs.step(np.zeros((2, 7), np.float32))
+            envs.close()
+            print("vec ok")
+        """
+    )
+    path = tmp_path / "train_like.py"  # a script file, as a training run is: workers re-import it
+    path.write_text(script)
+    res = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert res.returncode == 0 and "vec ok" in res.stdout, res.stderr[-3000:]

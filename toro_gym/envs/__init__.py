@@ -1,0 +1,13 @@
+"""Gymnasium envs (importing this module imports MuJoCo and the controller; ``import toro_gym``
+alone only registers the ids)."""
+
+from toro_gym.envs.walk import (
+    ACTION_NAMES,
+    NOISE_PROFILE,
+    OBS_FIELDS,
+    REWARD_TERMS,
+    ChallengeConfig,
+    WalkEnv,
+)
+
+__all__ = ["ACTION_NAMES", "NOISE_PROFILE", "OBS_FIELDS", "REWARD_TERMS", "ChallengeConfig", "WalkEnv"]
