@@ -111,3 +111,19 @@ def test_push_parsing_errors_name_the_field():
         Push.parse("1.0,150")
     with pytest.raises(ValueError, match="Push.duration"):
         Push(1.0, (1.0, 0.0), -0.1)
+
+
+def test_measured_cop_is_the_zero_moment_point():
+    """The CoP from two foot wrenches: the moment about it has no horizontal part."""
+    from toro_gym.metrics import measured_cop
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w = rng.normal(size=(2, 6))
+        w[:, 2] = rng.uniform(100, 500, 2)
+        p = rng.normal(scale=0.2, size=(2, 3))
+        p[:, 2] = 0.03
+        cop = measured_cop(w, p, np.array([True, True]))
+        point = np.array([cop[0], cop[1], 0.03])
+        moment = sum(np.cross(p[i] - point, w[i, 0:3]) + w[i, 3:6] for i in range(2))
+        np.testing.assert_allclose(moment[0:2], 0.0, atol=1e-9)

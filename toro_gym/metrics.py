@@ -33,6 +33,9 @@ class Recorder:
         self.contact = np.zeros((n, 2), dtype=bool)
         self.contact_weight = np.zeros((n, 2))
         self.fz_measured = np.zeros((n, 2))
+        self.cop = np.zeros((n, 2))
+        self.vrp_ref = np.zeros((n, 3))
+        self.angmom = np.zeros((n, 3))
         self.f_grf = np.zeros((n, 2, 6))
         self.tau = np.zeros((n, self.n_tau))
         self.controller_us = np.zeros(n)
@@ -57,6 +60,9 @@ class Recorder:
         self.contact[k] = ref.contact
         self.contact_weight[k] = ref.contact_weight
         self.fz_measured[k] = loop.ft_wrench[:, 2]
+        self.cop[k] = measured_cop(loop.ft_wrench, dyn.p_feet, ref.contact)
+        self.vrp_ref[k] = ref.vrp
+        self.angmom[k] = dyn.h_g[3:6]
         self.f_grf[k] = out.f_grf
         self.tau[k] = out.tau[loop.torque_idx]
         self.controller_us[k] = loop.last_controller_us
@@ -67,6 +73,20 @@ class Recorder:
     def view(self, name: str) -> np.ndarray:
         """The filled part of one log."""
         return getattr(self, name)[: self.k]
+
+
+def measured_cop(wrenches: np.ndarray, p_feet: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """CoP (x, y) of the total ground reaction (``wrenches`` (2, 6) at the sole centres ``p_feet``,
+    world) on the horizontal plane at the mean height of the feet in contact."""
+    (fx0, fy0, fz0, tx0, ty0, _), (fx1, fy1, fz1, tx1, ty1, _) = wrenches.tolist()
+    (x0, y0, z0), (x1, y1, z1) = p_feet.tolist()
+    # moments about the world origin (scalar arithmetic: this runs every tick of a rollout)
+    mx = y0 * fz0 - z0 * fy0 + tx0 + y1 * fz1 - z1 * fy1 + tx1
+    my = z0 * fx0 - x0 * fz0 + ty0 + z1 * fx1 - x1 * fz1 + ty1
+    c0, c1 = bool(contact[0]), bool(contact[1])
+    h = (z0 * c0 + z1 * c1) / (c0 + c1) if (c0 or c1) else 0.5 * (z0 + z1)
+    fz = fz0 + fz1 if abs(fz0 + fz1) > 1.0 else 1.0
+    return np.array([(h * (fx0 + fx1) - my) / fz, (mx + h * (fy0 + fy1)) / fz])
 
 
 def touchdown_errors(rec: Recorder) -> np.ndarray:

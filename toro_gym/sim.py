@@ -42,7 +42,6 @@ from toro_gym.planning.reference import WalkingReference
 from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
 from toro_gym.terrain import TerrainConfig, add_terrain
 
-
 LOOP_MPC = MomentumMPCConfig(w_com=1e6, w_linmom=1e2)
 """The MPC weights of the closed loop. The MPC's own defaults trade 1 cm of CoM error against 1 cm
 of CoP error, which in the loop (the WBC tracks the MPC's plan, re-solved from the measured state)
@@ -295,8 +294,14 @@ def run_closed_loop(
     """Run ``seconds`` of closed loop (stopping early on a fall) and return the rollout metrics,
     the per-tick log and the loop. ``frame_callback(loop)`` is called every ``frame_every`` ticks
     (video frames)."""
+    return run_loop(ClosedLoop(config, seed), seconds, frame_callback, frame_every)
+
+
+def run_loop(
+    loop: ClosedLoop, seconds: float, frame_callback=None, frame_every: int = 33
+) -> tuple[dict, Recorder, ClosedLoop]:
+    """:func:`run_closed_loop` on an existing loop (e.g. with MPC weights changed after reset)."""
     check_range("run_closed_loop", "seconds", seconds, 0.0, 3600.0, "s", lo_open=True)
-    loop = ClosedLoop(config, seed)
     n = int(round(seconds / CONTROL_DT))
     rec = Recorder(n, len(TORQUE_JOINTS))
     fall_time = None
