@@ -168,6 +168,54 @@ def lipm_circle(spec: CircleSpec) -> tuple[np.ndarray, dict, np.ndarray]:
     return t, _playback(spec, x0, u), spec.reference(t)
 
 
+class _CircleReference:
+    """A standing walking reference whose VRP (the MPC's CoP reference) follows the circle, and
+    whose CoM follows the LIP-consistent circle ``kappa r(t)``, ``kappa = 1 / (1 + omega^2 b^2)``
+    (the steady state of ``xddot = (x - p) / b^2`` for a CoP circle at frequency ``omega``), so the
+    MPC's CoP and CoM references agree as the DCM planner's do while walking."""
+
+    def __init__(self, base, spec: CircleSpec, center: np.ndarray, com_height: float):
+        self.base, self.spec, self.center = base, spec, center
+        omega = 2 * np.pi / spec.period_s
+        self.kappa = 1.0 / (1.0 + omega**2 * com_height / spec.gravity)
+
+    def sample(self, t: float, out=None):
+        out = self.base.sample(t, out)
+        out.vrp[0:2] = self.center + self.spec.reference(np.array([t]))[0]
+        return out
+
+    def sample_many(self, times):
+        times = np.asarray(times, dtype=float)
+        d = self.base.sample_many(times)
+        r = self.spec.reference(times)
+        h = 1e-4
+        r_dot = (self.spec.reference(times + h) - self.spec.reference(times - h)) / (2 * h)
+        d["vrp"][:, 0:2] = self.center + r
+        d["com_pos"][:, 0:2] = self.center + self.kappa * r
+        d["com_vel"][:, 0:2] = self.kappa * r_dot
+        return d
+
+
+def closed_loop_circle(spec: CircleSpec, multipliers: dict[str, float] | None = None) -> float:
+    """The same circle tracked by the full controller in MuJoCo: the robot standing, the loop's
+    momentum MPC given the circle as its CoP reference (centred under the initial CoM) and the
+    LIP-consistent CoM circle as its state reference (:class:`_CircleReference`), the CoP
+    measured by the ankle F/T sensors, the MPC weights multiplied by ``multipliers`` (default: the
+    loop's weights with the CoP weight x100 as in the seed's run, i.e. ``w_cop = 1e6``). Returns the
+    RMS CoP error over the full circles, mm."""
+    multipliers = {"cop": 100.0} if multipliers is None else multipliers
+    from toro_gym.sim import ClosedLoop, SimConfig, run_loop
+
+    loop = ClosedLoop(SimConfig(), seed=0)
+    loop.mpc.mpc.set_weights(**multipliers)
+    c0 = loop.dyn.x_c.copy()
+    loop.reference = _CircleReference(loop.reference, spec, c0[0:2], c0[2] - loop.dyn.p_feet[:, 2].mean())
+    _, rec, _ = run_loop(loop, spec.duration_s)
+    sel = rec.view("t") >= spec.circles_start_s
+    err = np.linalg.norm(rec.view("cop")[sel] - rec.view("vrp_ref")[sel, 0:2], axis=1)
+    return float(np.sqrt(np.mean(err**2)) * 1e3)
+
+
 def run_cop_circle(
     radius_mm: float = 40.0,
     period_s: float = 2.0,
@@ -252,9 +300,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--period-s", type=float, default=2.0)
     p.add_argument("--com-height", type=float, default=0.87, help="m")
     p.add_argument("--circles", type=int, default=2)
+    p.add_argument("--no-closed-loop", action="store_true", help="skip the MuJoCo closed-loop run")
     args = p.parse_args(argv)
     result = run_cop_circle(
-        args.radius_mm, args.period_s, args.com_height, args.circles, plots_dir=args.plots
+        args.radius_mm, args.period_s, args.com_height, args.circles,
+        closed_loop=None if args.no_closed_loop else closed_loop_circle, plots_dir=args.plots,
     )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")

@@ -251,7 +251,7 @@ class ClosedLoop:
                 self.measure_momentum()
                 mpc.plan(self.t, self.x_momentum, self.reference)
             mpc.shape_reference(self.t, self.sample)
-            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d, mpc.k_dot_d)
+            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d)
         d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
         d.ctrl[self.neck_ids] = self.neck_ref
         self.last_controller_us = (time.perf_counter_ns() - t0) * 1e-3

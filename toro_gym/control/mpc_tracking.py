@@ -12,19 +12,22 @@ momentum state ``x = (c, l, k)`` over the next ``N`` stages of the walking refer
 
 Between solves the first stage's wrench is held and the momentum is integrated exactly
 (piecewise-constant wrench), and the whole-body controller receives, as the issue allows
-("f_grf^d in the QP (14), and/or ... the momentum references of the CoM task"), **both**:
+("f_grf^d in the QP (14), and/or ... the momentum references of the CoM task"), both:
 
 1. the CoM task references of (9) and (12) — ``x_c^d``, ``xdot_c^d`` from the integrated plan and
    ``xddot_c^d = sum F / m + g`` — so the MPC's CoP/CoM/momentum trade-off shapes the CoM motion;
-2. ``k_dot_d``, the planned rate of angular momentum about the CoM, added to the rotational rows of
-   the CoM feed-forward wrench ``w_ff_c`` (12), so the MPC can use angular momentum to move the CoP
-   as the seed finds it does;
-3. ``f_grf^d`` of (14), the planned foot wrenches: the QP's regularization target, which decides
+2. ``f_grf^d`` of (14), the planned foot wrenches: the QP's regularization target, which decides
    the split of the CoM wrench between the feet and the CoP under each foot.
 
 Why not f_grf^d alone: with ``Q_c >> Q_f`` (the paper's choice) the QP only uses ``f_grf^d`` in the
 null space of the CoM wrench, so the MPC weights would change the foot wrench split and nothing
 else; the env's action scales those weights, so they must reach the CoM motion.
+
+The planned angular-momentum rate is *not* passed on: in the paper's controller the waist
+orientation task (9) holds the body's rotation, and adding ``k_dot`` to the CoM wrench of the QP
+without a matching body acceleration in (12) / (16) is not realized (measured: the commanded ankle
+torques move, the body's angular momentum and the measured CoP do not). So in closed loop the CoP
+moves through the CoM, and the angular-momentum weight acts through the plan's CoM trajectory.
 """
 
 from __future__ import annotations
@@ -48,8 +51,6 @@ class MPCTracking:
         self._stage = np.arange(n) * config.dt
         self.f_grf_d = np.zeros((2, 6))
         """(2, 6) first-stage planned foot wrenches, world (LEFT, RIGHT)."""
-        self.k_dot_d = np.zeros(3)
-        """Planned rate of angular momentum about the CoM, N m."""
         self.x_plan = np.zeros(9)
         """Momentum state (c, l, k) at the last solve (the measured one)."""
         self.t_plan = 0.0
@@ -79,10 +80,7 @@ class MPCTracking:
             contact[lone] = True
         u = self.mpc.solve(x0, self._cop_ref, self._x_ref, starts["foot_pos"], contact)
         self.f_grf_d[:] = u_to_wrenches(u[0])
-        f, tau = self.f_grf_d[:, 0:3], self.f_grf_d[:, 3:6]
-        self._force[:] = f.sum(axis=0)
-        r = starts["foot_pos"][0] - x0[0:3]
-        self.k_dot_d[:] = np.cross(r, f).sum(axis=0) + tau.sum(axis=0)
+        self._force[:] = self.f_grf_d[:, 0:3].sum(axis=0)
         self.x_plan[:] = x0
         self.t_plan = t
         self.solves += 1

@@ -220,12 +220,10 @@ class WholeBodyController:
         ref,
         q_joints: np.ndarray,
         f_grf_d: np.ndarray | None = None,
-        k_dot_d: np.ndarray | None = None,
     ) -> WBCOutput:
         """One control tick. ``ref``: a planner ``ReferenceSample``; ``q_joints``: joint positions;
         ``f_grf_d``: optional (2, 6) desired foot wrenches of (14) (the MPC's), else zero
-        regularization; ``k_dot_d``: optional (3,) planned rate of angular momentum about the CoM,
-        N m, added to the rotational rows of ``w_ff_c`` (12)."""
+        regularization."""
         cfg, dyn, out = self.cfg, self.dyn, self.out
         # (7): task-space references -> nu^d, nudot^d
         nu_d, nudot_d = self._nu_d, self._nudot_d
@@ -251,8 +249,6 @@ class WholeBodyController:
         # (12), (16): feed-forward
         ff = dyn.feedforward(nudot_d, nu_d, self._ff)
         w_ff_c = ff[0:6]
-        if k_dot_d is not None:
-            w_ff_c[3:6] += k_dot_d
         tau = out.tau
         tau[:] = ff[6:]
 
