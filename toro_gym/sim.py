@@ -250,7 +250,7 @@ class ClosedLoop:
             if mpc.due(self.tick_count):
                 self.measure_momentum()
                 mpc.plan(self.t, self.x_momentum, self.reference)
-            mpc.shape_reference(self.t, self.sample)
+            mpc.apply(self.t, self.sample)
             out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d)
         d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
         d.ctrl[self.neck_ids] = self.neck_ref

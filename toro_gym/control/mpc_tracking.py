@@ -11,7 +11,10 @@ momentum state ``x = (c, l, k)`` over the next ``N`` stages of the walking refer
   the plan.
 
 Between solves the first stage's wrench is held and the momentum is integrated exactly
-(piecewise-constant wrench), and the whole-body controller receives, as the issue allows
+(piecewise-constant wrench). A new plan starts from the measured state, so it differs slightly from
+the old one at the solve instant; to keep the commanded torques free of steps (the paper's point),
+the references cross-fade linearly from the previous plan to the new one over one MPC interval. The
+whole-body controller receives, as the issue allows
 ("f_grf^d in the QP (14), and/or ... the momentum references of the CoM task"), both:
 
 1. the CoM task references of (9) and (12) — ``x_c^d``, ``xdot_c^d`` from the integrated plan and
@@ -50,10 +53,13 @@ class MPCTracking:
         n = config.horizon
         self._stage = np.arange(n) * config.dt
         self.f_grf_d = np.zeros((2, 6))
-        """(2, 6) first-stage planned foot wrenches, world (LEFT, RIGHT)."""
-        self.x_plan = np.zeros(9)
-        """Momentum state (c, l, k) at the last solve (the measured one)."""
-        self.t_plan = 0.0
+        """(2, 6) planned foot wrenches at the last :meth:`apply`, world (LEFT, RIGHT)."""
+        self._f_cur = np.zeros((2, 6))
+        self._f_prev = np.zeros((2, 6))
+        self._cur = np.zeros(13)  # (c0, l0, k0, F, t0) of the current plan
+        self._prev = np.zeros(13)  # ... and of the previous one, for the cross-fade
+        self._ref_new = np.zeros(9)
+        self._ref_old = np.zeros(9)
         self._force = np.zeros(3)
         self._cop_ref = np.zeros((n, 2))
         self._x_ref = np.zeros((n, 9))
@@ -79,19 +85,41 @@ class MPCTracking:
             contact = contact.copy()
             contact[lone] = True
         u = self.mpc.solve(x0, self._cop_ref, self._x_ref, starts["foot_pos"], contact)
-        self.f_grf_d[:] = u_to_wrenches(u[0])
-        self._force[:] = self.f_grf_d[:, 0:3].sum(axis=0)
-        self.x_plan[:] = x0
-        self.t_plan = t
+        self._f_prev[:] = self._f_cur
+        self._f_cur[:] = u_to_wrenches(u[0])
+        self._force[:] = self._f_cur[:, 0:3].sum(axis=0)
+        self._prev[:] = self._cur
+        self._cur[0:9] = x0
+        self._cur[9:12] = self._force
+        self._cur[12] = t
+        if self.solves == 0:
+            self._prev[:] = self._cur
+            self._f_prev[:] = self._f_cur
         self.solves += 1
 
-    def shape_reference(self, t: float, sample) -> None:
-        """Overwrite the CoM references of ``sample`` with the plan integrated to time ``t``
-        (the first stage's wrench held: exact for the momentum dynamics)."""
-        tau = t - self.t_plan
-        a = self._force / self.m + self.g
-        c0, l0 = self.x_plan[0:3], self.x_plan[3:6]
-        v0 = l0 / self.m
-        sample.com_pos[:] = c0 + v0 * tau + 0.5 * a * tau * tau
-        sample.com_vel[:] = v0 + a * tau
-        sample.com_acc[:] = a
+    def _integrate(self, plan: np.ndarray, t: float, out: np.ndarray) -> None:
+        """CoM position, velocity, acceleration (9,) of a plan (c0, l0, k0, F, t0) at time ``t``."""
+        tau = t - plan[12]
+        a = plan[9:12] / self.m + self.g
+        v0 = plan[3:6] / self.m
+        out[0:3] = plan[0:3] + v0 * tau + 0.5 * a * tau * tau
+        out[3:6] = v0 + a * tau
+        out[6:9] = a
+
+    def apply(self, t: float, sample) -> None:
+        """Overwrite the CoM references of ``sample`` with the plan integrated to time ``t`` (the
+        first stage's wrench held: exact for the momentum dynamics) and set ``f_grf_d``, both
+        cross-faded from the previous plan over the first MPC interval after a solve."""
+        new, old = self._ref_new, self._ref_old
+        self._integrate(self._cur, t, new)
+        s = min((t - self._cur[12]) / self.cfg.dt, 1.0)
+        self.f_grf_d[:] = self._f_cur
+        if s < 1.0:
+            self._integrate(self._prev, t, old)
+            new *= s
+            new += (1.0 - s) * old
+            self.f_grf_d *= s
+            self.f_grf_d += (1.0 - s) * self._f_prev
+        sample.com_pos[:] = new[0:3]
+        sample.com_vel[:] = new[3:6]
+        sample.com_acc[:] = new[6:9]
