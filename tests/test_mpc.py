@@ -112,6 +112,9 @@ def test_discretization():
     E = np.eye(21) + Z + Z @ Z / 2 + Z @ Z @ Z / 6
     np.testing.assert_allclose(A_k, E[:9, :9], atol=1e-12)
     np.testing.assert_allclose(B_k, E[:9, 9:], atol=1e-12)
+    E_scipy = scipy.linalg.expm(Z)  # and scipy's block-matrix exponential itself
+    np.testing.assert_allclose(A_k, E_scipy[:9, :9], atol=1e-10)
+    np.testing.assert_allclose(B_k, E_scipy[:9, 9:], atol=1e-10)
     # the seed's first-order form converges to it as O(dt^2)
     errs = []
     for h in (0.02, 0.01):

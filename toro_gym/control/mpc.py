@@ -323,6 +323,13 @@ def discretize(
     n, m = B.shape[-2], B.shape[-1]
     if method == "first_order":
         return np.eye(n) + A * dt, B * dt
+    A2 = A @ A
+    if not np.any(A2 @ A):
+        # the momentum model's A is nilpotent (A^3 = 0: c <- l <- nothing, k <- c), so the block
+        # exponential's series ends after the cubic term: exact, and ~20x cheaper than expm
+        A_k = np.eye(n) + A * dt + A2 * (dt * dt / 2)
+        B_k = (B * dt + A @ B * (dt * dt / 2) + A2 @ B * (dt**3 / 6))
+        return A_k, B_k
     Z = np.zeros((*A.shape[:-2], n + m, n + m))
     Z[..., :n, :n] = A * dt
     Z[..., :n, n:] = B * dt

@@ -51,7 +51,7 @@ class MPCTracking:
         self.g = np.array([0.0, 0.0, -config.gravity])
         self.every = max(1, round(config.dt / CONTROL_DT))
         n = config.horizon
-        self._stage = np.arange(n) * config.dt
+        self._knots = np.arange(n + 1) * config.dt
         self.f_grf_d = np.zeros((2, 6))
         """(2, 6) planned foot wrenches at the last :meth:`apply`, world (LEFT, RIGHT)."""
         self._f_cur = np.zeros((2, 6))
@@ -72,19 +72,18 @@ class MPCTracking:
     def plan(self, t: float, x0: np.ndarray, reference) -> None:
         """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
         (a :class:`~toro_gym.planning.reference.WalkingReference`)."""
-        dt = self.cfg.dt
-        ends = reference.sample_many(t + self._stage + dt)  # targets at the end of each stage
-        starts = reference.sample_many(t + self._stage)  # feet and contacts over each stage
-        self._cop_ref[:] = ends["vrp"][:, 0:2]
-        self._x_ref[:, 0:3] = ends["com_pos"]
-        self._x_ref[:, 3:6] = self.m * ends["com_vel"]
+        knots = reference.sample_many(t + self._knots)
+        # targets at the end of each stage (knots 1..N); feet and contacts over it (knots 0..N-1)
+        self._cop_ref[:] = knots["vrp"][1:, 0:2]
+        self._x_ref[:, 0:3] = knots["com_pos"][1:]
+        self._x_ref[:, 3:6] = self.m * knots["com_vel"][1:]
         self._x_ref[:, 6:9] = 0.0
-        contact = starts["contact"]
+        contact = knots["contact"][:-1]
         lone = ~contact.any(axis=1)
         if lone.any():  # no flight phases in a walk; guard against a planner edge
             contact = contact.copy()
             contact[lone] = True
-        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, starts["foot_pos"], contact)
+        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, knots["foot_pos"][:-1], contact)
         self._f_prev[:] = self._f_cur
         self._f_cur[:] = u_to_wrenches(u[0])
         self._force[:] = self._f_cur[:, 0:3].sum(axis=0)
