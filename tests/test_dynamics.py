@@ -38,6 +38,7 @@ def test_structure_of_M_and_C(dyn):
         np.testing.assert_allclose(dyn.mass_matrix()[0:3, 0:3], TOTAL_MASS * np.eye(3), atol=1e-9)
         np.testing.assert_allclose(dyn.mass_matrix()[0:3, 3:], 0.0, atol=1e-9)
         np.testing.assert_allclose(dyn.mass_matrix(), dyn.mass_matrix().T, atol=1e-9)
+        np.testing.assert_array_equal(dyn.M_pin, dyn.M_pin.T)  # crba fills both triangles
         scale = np.abs(dyn.coriolis_matrix()).max()
         np.testing.assert_allclose(dyn.coriolis_matrix()[0:3, :], 0.0, atol=1e-9 * scale)
         np.testing.assert_allclose(dyn.coriolis_matrix()[:, 0:3], 0.0, atol=1e-9 * scale)

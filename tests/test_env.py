@@ -320,6 +320,22 @@ def test_rgb_array_frames():
     env.close()
 
 
+def test_record_video_wrapper(tmp_path):
+    pytest.importorskip("moviepy")  # RecordVideo's own dependency (not a project dependency)
+    from gymnasium.wrappers import RecordVideo
+
+    env = make(render_mode="rgb_array", width=64, height=48, episode_seconds=0.2)
+    env = RecordVideo(env, video_folder=str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env.reset(seed=0)
+    try:
+        while not any(env.step(np.zeros(7, np.float32))[2:4]):
+            pass
+    except Exception as err:
+        pytest.skip(f"offscreen rendering unavailable: {err}")
+    env.close()
+    assert [p.suffix for p in tmp_path.iterdir()] == [".mp4"]
+
+
 # ---------------------------------------------------------------------------- vector envs
 def test_gymnasium_async_vector_env_with_spawn():
     envs = gym.make_vec(

@@ -97,15 +97,19 @@ class StateBridge:
 
     def mj_to_pin(self, qpos: np.ndarray, qvel: np.ndarray, q_out: np.ndarray, v_out: np.ndarray) -> None:
         """MuJoCo (qpos, qvel) -> pinocchio (q, v)."""
+        self.base_to_pin(qpos, qvel, q_out, v_out)
+        q_out[7:] = qpos[self.joints.mj_qpos]
+        v_out[6:] = qvel[self.joints.mj_dof]
+
+    def base_to_pin(self, qpos: np.ndarray, qvel: np.ndarray, q_out: np.ndarray, v_out: np.ndarray) -> None:
+        """The floating-base part of :meth:`mj_to_pin` only (joints come from the encoders)."""
         a, d = self._qadr0, self._dadr0
         q_out[0:3] = qpos[a : a + 3]
         q_out[3:6] = qpos[a + 4 : a + 7]  # (w, x, y, z) -> (x, y, z, w)
         q_out[6] = qpos[a + 3]
-        q_out[7:] = qpos[self.joints.mj_qpos]
         mujoco.mju_quat2Mat(self._R.reshape(9), qpos[a + 3 : a + 7])
-        v_out[0:3] = qvel[d : d + 3] @ self._R  # R^T v_world
+        np.matmul(qvel[d : d + 3], self._R, out=v_out[0:3])  # R^T v_world
         v_out[3:6] = qvel[d + 3 : d + 6]
-        v_out[6:] = qvel[self.joints.mj_dof]
 
     def pin_to_mj(self, q: np.ndarray, v: np.ndarray, qpos_out: np.ndarray, qvel_out: np.ndarray) -> None:
         """pinocchio (q, v) -> MuJoCo (qpos, qvel); other MuJoCo dofs are left untouched."""

@@ -26,6 +26,7 @@ from toro_gym.constants import (
     ANKLE_FT_SITES,
     CONTROL_DT,
     FOOT_SITES,
+    GRAVITY,
     LEFT,
     LEG_JOINTS,
     NECK_JOINTS,
@@ -134,21 +135,22 @@ class ClosedLoop:
         self.neck_ids = np.array([m.actuator(n).id for n in NECK_JOINTS])
         self.sens_pos = np.array([m.sensor_adr[m.sensor(f"{n}_pos").id] for n in names])
         self.sens_vel = np.array([m.sensor_adr[m.sensor(f"{n}_vel").id] for n in names])
-        self.sens_ft = [
-            (m.sensor_adr[m.sensor(f"{s}_ankle_force").id], m.sensor_adr[m.sensor(f"{s}_ankle_torque").id])
-            for s in ("left", "right")
-        ]
+        self.sens_ft_idx = np.array([
+            m.sensor_adr[m.sensor(f"{s}_ankle_{q}").id] + np.arange(3)
+            for s in ("left", "right") for q in ("force", "torque")
+        ]).reshape(-1)  # (left f, left tau, right f, right tau), 3 each
         self.ft_site_ids = np.array([m.site(s).id for s in ANKLE_FT_SITES])
         self.sole_site_ids = np.array([m.site(s).id for s in FOOT_SITES])
         self.torso_id = m.body("torso").id
         self.pelvis_id = m.body("pelvis").id
         self.foot_body_ids = np.array([m.site_bodyid[i] for i in self.sole_site_ids])
-        self.foot_mass = np.array([m.body_subtreemass[b] for b in self.foot_body_ids])
+        self.foot_weight = np.array([m.body_subtreemass[b] for b in self.foot_body_ids]) * GRAVITY
         self.q = np.zeros(self.pin_model.nq)
         self.v = np.zeros(self.pin_model.nv)
         self.ft_wrench = np.zeros((2, 6))
-        self._r_ft = np.zeros(3)
-        self._rxf = np.zeros(3)
+        self._ft_world = np.zeros((2, 2, 3, 1))
+        self._f_ankle = np.zeros((2, 3))
+        self._rxf = np.zeros((2, 3))
         self.wbc: WholeBodyController | None = None
         self.reference: WalkingReference | None = None
         self.last_controller_us = 0.0
@@ -195,7 +197,7 @@ class ClosedLoop:
     def read_state(self) -> None:
         """Encoders and the ideal base estimator -> pinocchio (q, v); ankle F/T -> ``ft_wrench``."""
         d, cfg = self.data, self.cfg
-        self.bridge.mj_to_pin(d.qpos, d.qvel, self.q, self.v)
+        self.bridge.base_to_pin(d.qpos, d.qvel, self.q, self.v)  # the ideal base estimator
         s = d.sensordata
         self.q[7:] = s[self.sens_pos]
         self.v[6:] = s[self.sens_vel]
@@ -221,18 +223,20 @@ class ClosedLoop:
         """Ankle F/T (force the shank side exerts on the foot, site frame) -> ground reaction wrench
         on the foot at the sole centre, world frame, neglecting the foot's inertia but not its weight."""
         d = self.data
-        for i, (fa, ta) in enumerate(self.sens_ft):
-            R = d.site_xmat[self.ft_site_ids[i]].reshape(3, 3)
-            f_ankle = R @ d.sensordata[fa : fa + 3]
-            t_ankle = R @ d.sensordata[ta : ta + 3]
-            # static balance of the foot: f_ground = -f_ankle - m_foot g; torque moved to the sole
-            w = self.ft_wrench[i]
-            np.negative(f_ankle, out=w[0:3])
-            w[2] += self.foot_mass[i] * 9.81
-            np.subtract(d.site_xpos[self.ft_site_ids[i]], d.site_xpos[self.sole_site_ids[i]], out=self._r_ft)
-            mujoco.mju_cross(self._rxf, self._r_ft, f_ankle)
-            np.add(t_ankle, self._rxf, out=w[3:6])
-            np.negative(w[3:6], out=w[3:6])
+        R = d.site_xmat[self.ft_site_ids].reshape(2, 3, 3)
+        np.matmul(R, d.sensordata[self.sens_ft_idx].reshape(2, 2, 3, 1), out=self._ft_world)
+        f_ankle = self._f_ankle
+        f_ankle[:] = self._ft_world[:, 0, :, 0]
+        # static balance of each foot: f_ground = -f_ankle - m_foot g, torque moved to the sole:
+        # tau_ground = -(t_ankle + r x f_ankle), r = p_ankle - p_sole
+        w = self.ft_wrench
+        np.negative(f_ankle, out=w[:, 0:3])
+        w[:, 2] += self.foot_weight
+        r = d.site_xpos[self.ft_site_ids] - d.site_xpos[self.sole_site_ids]
+        for i in (LEFT, RIGHT):  # mju_cross: 10x cheaper than np.cross on 3-vectors
+            mujoco.mju_cross(self._rxf[i], r[i], f_ankle[i])
+        np.add(self._rxf, self._ft_world[:, 1, :, 0], out=w[:, 3:6])
+        np.negative(w[:, 3:6], out=w[:, 3:6])
 
     # ------------------------------------------------------------------ the loop
     def tick(self) -> None:

@@ -37,9 +37,9 @@ class CentroidalDynamics:
     - ``x_c``, ``xd_c`` (3,): CoM position and velocity, world.
     - ``R_c`` (3, 3): waist (pelvis) orientation, world; ``omega_c`` (3,) its angular velocity, world.
     - ``nu`` (nv,): ``(xd_c, omega_c, qdot)``.
-    - ``M_pin`` (nv, nv): pinocchio's (symmetric) inertia matrix; the CoM-coordinate matrices are
-      :meth:`mass_matrix` / :meth:`coriolis_matrix` (for analysis and tests), while the hot path
-      only needs their products with the reference velocities, :meth:`feedforward`.
+    - the CoM-coordinate matrices are :meth:`mass_matrix` / :meth:`coriolis_matrix` (for analysis
+      and tests); the hot path only needs their products with the reference velocities,
+      :meth:`feedforward`.
     - ``p_feet`` (2, 3), ``R_feet`` (2, 3, 3): sole-centre positions and orientations, world.
     - ``J_feet`` (2, 6, nv): sole Jacobians (linear; angular), world-aligned, w.r.t. ``nu``.
     - ``nu_feet`` (2, 6): sole twists (linear; angular velocity), world.
@@ -69,14 +69,13 @@ class CentroidalDynamics:
         self.Jdot_nu_feet = np.zeros((2, 6))
         self.h_g = np.zeros(6)
         self._J_com = np.zeros((3, nv))
+        self._skew = np.zeros((3, 3))
         self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
         self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
         self._zero_a = np.zeros(nv)
-        self.M_pin = np.zeros((nv, nv))
         self._y = np.zeros(nv)
         self._ya = np.zeros(nv)
         self._z = np.zeros(nv)
-        self._lower = np.tril_indices(nv, -1)
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
@@ -108,11 +107,10 @@ class CentroidalDynamics:
         D[3:6, 3:6] = D[0:3, 0:3]
         # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
         np.multiply(data.dAg[0:3], 1.0 / m, out=self.Tdot[0:3])
-        self.Tdot[3:6, 3:6] = R @ pin.skew(v[3:6])
-
-        M = self.M_pin  # pinocchio fills the upper triangle only
-        M[:] = data.M
-        M[self._lower] = M.T[self._lower]
+        wx, wy, wz = v[3:6].tolist()
+        S = self._skew
+        S[0, 1], S[0, 2], S[1, 0], S[1, 2], S[2, 0], S[2, 1] = -wz, wy, wz, -wx, -wy, wx
+        np.matmul(R, S, out=self.Tdot[3:6, 3:6])
 
         # feet: placements, Jacobians in CoM coordinates, twists and drifts
         pin.updateFramePlacements(model, data)
@@ -153,9 +151,14 @@ class CentroidalDynamics:
         z[:] = 0.0
         z[0:6] = self.Tdot @ y
         ya -= self._Tinv(z, z)
-        np.matmul(self.M_pin, ya, out=out)
+        np.matmul(self.data.M, ya, out=out)  # pinocchio 4's crba fills the whole symmetric M
         out += self.data.C @ y
         return self._TinvT(out)
+
+    @property
+    def M_pin(self) -> np.ndarray:
+        """pinocchio's inertia matrix (crba's, symmetric)."""
+        return self.data.M
 
     def mass_matrix(self) -> np.ndarray:
         """M in CoM coordinates, ``T^-T M_pin T^-1`` (a new array; not for the hot path)."""
