@@ -62,12 +62,13 @@ class JointMap:
 
 
 def build_joint_map(mj_model: mujoco.MjModel, pin_model: pin.Model) -> JointMap:
-    """Match joints by name; raise ``ValueError`` listing any joint one model lacks."""
+    """Match joints by name; raise ``ValueError`` listing robot joints the MuJoCo model lacks (the
+    MuJoCo model may have more: the terrain's)."""
     pin_names = [pin_model.names[j] for j in range(2, pin_model.njoints)]  # skip universe, root
-    mj_names = {mj_model.joint(j).name for j in range(mj_model.njnt)}
-    missing = sorted(set(pin_names) ^ (mj_names - {mj_model.joint(0).name}))
+    mj_names = {mj_model.joint(j).name for j in range(mj_model.njnt)}  # + terrain joints (mattress)
+    missing = sorted(set(pin_names) - mj_names)
     if missing:
-        raise ValueError(f"joints not present in both MuJoCo and pinocchio models: {missing}")
+        raise ValueError(f"robot joints missing from the MuJoCo model: {missing}")
     for j in range(2, pin_model.njoints):
         if pin_model.joints[j].nv != 1:
             raise ValueError(f"joint {pin_model.names[j]!r} has {pin_model.joints[j].nv} dofs; expected 1")
