@@ -127,3 +127,17 @@ def test_measured_cop_is_the_zero_moment_point():
         point = np.array([cop[0], cop[1], 0.03])
         moment = sum(np.cross(p[i] - point, w[i, 0:3]) + w[i, 3:6] for i in range(2))
         np.testing.assert_allclose(moment[0:2], 0.0, atol=1e-9)
+
+
+def test_kf_momentum_estimator_in_the_loop_tracks_the_kinematics():
+    """With noisy, biased F/T the KF (config switch) feeds the MPC an estimate close to the truth."""
+    cfg = dataclasses.replace(
+        default_config("flat", 1.5, n_steps=1),
+        momentum_estimator="kf",
+        ft_noise_force=5.0,
+        ft_bias_force=10.0,
+    )
+    metrics, rec, loop = run_closed_loop(cfg, 1.5, seed=0)
+    assert not metrics["fell"]
+    np.testing.assert_allclose(loop.kf.x_hat[0:3], loop.dyn.x_c, atol=2e-3)
+    np.testing.assert_allclose(loop.kf.x_hat[3:6], loop.dyn.h_g[0:3], atol=2.0)

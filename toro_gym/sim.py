@@ -37,6 +37,7 @@ from toro_gym.control.dynamics import CentroidalDynamics
 from toro_gym.control.mpc import MomentumMPCConfig
 from toro_gym.control.mpc_tracking import MPCTracking
 from toro_gym.control.wbc import WBCConfig, WholeBodyController
+from toro_gym.estimation.momentum_kf import MomentumKF, MomentumKFConfig
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import FootPose, GaitConfig
 from toro_gym.planning.reference import WalkingReference
@@ -99,6 +100,15 @@ class SimConfig:
     """Std of white noise on the joint encoders, rad."""
     joint_noise_vel: float = 0.0
     """Std of white noise on the joint velocities, rad/s."""
+    ft_noise_force: float = 0.0
+    """Std of white noise on each ankle F/T force component, N."""
+    ft_noise_torque: float = 0.0
+    """Std of white noise on each ankle F/T torque component, N m."""
+    ft_bias_force: float = 0.0
+    """Constant offset of each ankle F/T's vertical force (a calibration error), N."""
+    momentum_estimator: str = "kinematic"
+    """Where the MPC's momentum state comes from: ``"kinematic"`` (pinocchio's centroidal map at the
+    measured state) or ``"kf"`` (the momentum Kalman filter fusing it with the ankle F/T wrenches)."""
     def __post_init__(self) -> None:
         o = "SimConfig"
         check_choice(o, "base_estimator", self.base_estimator, ("ideal",))
@@ -106,6 +116,10 @@ class SimConfig:
             check_range(o, name, getattr(self, name), 0.0, 1.0)
         for name in ("joint_noise_pos", "joint_noise_vel"):
             check_range(o, name, getattr(self, name), 0.0, 1.0)
+        check_range(o, "ft_noise_force", self.ft_noise_force, 0.0, 100.0, "N")
+        check_range(o, "ft_noise_torque", self.ft_noise_torque, 0.0, 10.0, "N m")
+        check_range(o, "ft_bias_force", self.ft_bias_force, -200.0, 200.0, "N")
+        check_choice(o, "momentum_estimator", self.momentum_estimator, ("kinematic", "kf"))
 
 
 class ClosedLoop:
@@ -183,6 +197,10 @@ class ClosedLoop:
         self.sample = self.reference.sample(0.0)
         self.mpc = MPCTracking(self.cfg.mpc) if self.cfg.mpc is not None else None
         self.x_momentum = np.zeros(9)
+        self.kf = None
+        if self.cfg.momentum_estimator == "kf":
+            self.kf = MomentumKF(MomentumKFConfig(mass=self.dyn.mass))
+            self.kf.reset(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
         self.com_ref = self.sample.com_pos.copy()
         """The walking reference's CoM position at the last tick (what the metrics compare to)."""
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
@@ -215,9 +233,12 @@ class ClosedLoop:
 
     def measure_momentum(self) -> None:
         """``x_momentum = (c, l, k)``: CoM, linear momentum, angular momentum about the CoM (world),
-        from the kinematics (pinocchio's centroidal map at the current state)."""
-        self.x_momentum[0:3] = self.dyn.x_c
-        self.x_momentum[3:9] = self.dyn.h_g
+        from the kinematics (pinocchio's centroidal map at the measured state) or the KF."""
+        if self.kf is not None:
+            self.x_momentum[:] = self.kf.x_hat[0:9]
+        else:
+            self.x_momentum[0:3] = self.dyn.x_c
+            self.x_momentum[3:9] = self.dyn.h_g
 
     def _read_ft(self) -> None:
         """Ankle F/T (force the shank side exerts on the foot, site frame) -> ground reaction wrench
@@ -237,6 +258,12 @@ class ClosedLoop:
             mujoco.mju_cross(self._rxf[i], r[i], f_ankle[i])
         np.add(self._rxf, self._ft_world[:, 1, :, 0], out=w[:, 3:6])
         np.negative(w[:, 3:6], out=w[:, 3:6])
+        cfg = self.cfg
+        if cfg.ft_noise_force > 0:
+            w[:, 0:3] += self.rng.normal(0.0, cfg.ft_noise_force, (2, 3))
+        if cfg.ft_noise_torque > 0:
+            w[:, 3:6] += self.rng.normal(0.0, cfg.ft_noise_torque, (2, 3))
+        w[:, 2] += cfg.ft_bias_force
 
     # ------------------------------------------------------------------ the loop
     def tick(self) -> None:
@@ -245,6 +272,9 @@ class ClosedLoop:
         t0 = time.perf_counter_ns()
         self.read_state()
         self.dyn.update(self.q, self.v)
+        if self.kf is not None:
+            self.kf.predict(self.ft_wrench, self.dyn.p_feet, CONTROL_DT)
+            self.kf.update(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
         self.reference.sample(self.t, self.sample)
         self.com_ref[:] = self.sample.com_pos  # the planner's, before the MPC shapes it
         mpc = self.mpc
