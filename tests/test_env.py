@@ -78,10 +78,14 @@ def test_gymnasium_and_sb3_env_checkers(env_id):
 
 
 # ---------------------------------------------------------------------------- zero action = baseline
-@pytest.mark.parametrize("terrain,seed", [("flat", 3), ("mattress", 1)])
-def test_zero_action_episode_reproduces_the_baseline_rollout(terrain, seed):
+@pytest.mark.parametrize(
+    "terrain,seed,policy_dt", [("flat", 3, 0.02), ("mattress", 1, 0.02), ("grass", 2, 0.007)]
+)
+def test_zero_action_episode_reproduces_the_baseline_rollout(terrain, seed, policy_dt):
     seconds = 2.5
-    env = gym.make("toro_gym/Walk-v0", terrain=terrain, episode_seconds=seconds, record=True)
+    env = gym.make(
+        "toro_gym/Walk-v0", terrain=terrain, episode_seconds=seconds, policy_dt=policy_dt, record=True
+    )
     env.reset(seed=seed)
     steps = 0
     while True:
@@ -89,7 +93,7 @@ def test_zero_action_episode_reproduces_the_baseline_rollout(terrain, seed):
         steps += 1
         if terminated or truncated:
             break
-    assert truncated and not terminated and steps == round(seconds / 0.02)
+    assert truncated and not terminated and steps == math.ceil(round(seconds / policy_dt, 6))
     metrics, rec, loop = run_closed_loop(default_config(terrain, seconds), seconds, seed)
     env_metrics = env.unwrapped.rollout_metrics()
     for key, value in metrics.items():
@@ -117,8 +121,8 @@ def rollout(env: gym.Env, seed: int, n: int) -> list:
 
 
 def test_same_seed_same_trajectory_with_the_challenge_on():
-    a = make("toro_gym/WalkMixed-v0", policy_dt=0.01)
-    b = make("toro_gym/WalkMixed-v0", policy_dt=0.01)
+    kw = dict(policy_dt=0.01, challenge={"push_start": 0.1, "push_interval": 0.5})
+    a, b = make("toro_gym/WalkMixed-v0", **kw), make("toro_gym/WalkMixed-v0", **kw)
     ra, rb = rollout(a, 7, 30), rollout(b, 7, 30)
     assert len(ra) == len(rb)
     for x, y in zip(ra, rb):

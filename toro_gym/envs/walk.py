@@ -48,7 +48,7 @@ REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "ene
 
 NOISE_PROFILE: dict[str, float] = dict(
     base_noise_pos=0.002, base_noise_vel=0.02, base_noise_angvel=0.02,
-    joint_noise_pos=0.0005, joint_noise_vel=0.02,
+    joint_noise_pos=0.0005, joint_noise_vel=0.02, ft_noise_force=5.0, ft_noise_torque=0.5,
 )
 """Sensor-noise standard deviations (SimConfig fields, SI) at ``ChallengeConfig.sensor_noise = 1``."""
 
@@ -347,6 +347,7 @@ class WalkEnv(gym.Env):
         self.episode_seconds = float(episode_seconds)
         self.policy_dt = k * CONTROL_DT
         self.ticks_per_step = k
+        self._episode_ticks = round(self.episode_seconds / CONTROL_DT)
         self.timing_range = float(timing_range)
         self.weight_decades = float(weight_decades)
         self.reward_weights = dict(alive=w_alive, progress=w_progress, dcm=w_dcm, torque_jump=w_torque_jump,
@@ -411,8 +412,7 @@ class WalkEnv(gym.Env):
         self._clipped_total = 0
         self._step_jump = 0.0
         self._wall_s = 0.0
-        n = round(self.episode_seconds / CONTROL_DT)
-        self.recorder = Recorder(n, len(TORQUE_JOINTS)) if self.record else None
+        self.recorder = Recorder(self._episode_ticks, len(TORQUE_JOINTS)) if self.record else None
         self._fall_time = None
         if self._viewer is not None:
             self._viewer.close()
@@ -490,7 +490,7 @@ class WalkEnv(gym.Env):
             reason = "diverged"
         terms = self._reward_terms(n_ticks, loop.t - t_start, reason)
         terminated = bool(reason)
-        truncated = not terminated and loop.t >= self.episode_seconds - 0.5 * CONTROL_DT
+        truncated = not terminated and loop.tick_count >= self._episode_ticks
         if terminated and self._fall_time is None:
             self._fall_time = loop.t
         obs = self._observation()
@@ -518,9 +518,10 @@ class WalkEnv(gym.Env):
         tidx, didx = loop.torque_idx, self._dof_idx
         reason = ""
         i = 0
-        for i in range(self.ticks_per_step):
+        left = self._episode_ticks - loop.tick_count  # the last step ends at episode_seconds
+        for i in range(max(1, min(self.ticks_per_step, left))):
             loop.tick()
-            if rec is not None and rec.k < rec.n:
+            if rec is not None:
                 rec.record(loop)
             np.take(out.tau, tidx, out=tau[i + 1])
             if loop.tick_count == 1:  # no torque before the first tick: no jump either

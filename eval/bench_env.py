@@ -1,0 +1,183 @@
+"""Throughput of the walking env: env steps per second and simulated seconds per wall second, in one
+process and with one worker per core, and the policy rate's effect.
+
+    python -m eval.bench_env [--json out/bench_env.json] [--quick]
+
+Random actions (what a training run starts with: a replan and new MPC weights every step) on
+``toro_gym/WalkFlat-v0``; resets are timed apart. The host's load average is reported with the
+figures: other jobs on the same cores slow every number here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import toro_gym  # noqa: F401  (registers the ids)
+
+ENV_ID = "toro_gym/WalkFlat-v0"
+
+
+def _run(env: gym.Env, seconds: float, seed: int = 0) -> dict[str, float]:
+    """Random-action steps until ``seconds`` are simulated (resetting on episode end)."""
+    t0 = time.perf_counter()
+    env.reset(seed=seed)
+    reset_s = time.perf_counter() - t0
+    env.action_space.seed(seed)
+    u = env.unwrapped
+    steps, sim, wall, jump = 0, 0.0, 0.0, 0.0
+    while sim < seconds:
+        a = env.action_space.sample()
+        t0 = time.perf_counter()
+        _, _, term, trunc, info = env.step(a)
+        wall += time.perf_counter() - t0
+        steps += 1
+        sim += u.policy_dt
+        jump = max(jump, info["tau_max_jump"])
+        if term or trunc:
+            env.reset()
+    return {"steps_per_s": steps / wall, "rtf": sim / wall, "reset_s": reset_s, "tau_max_jump": jump}
+
+
+def policy_rate_figures(seconds: float) -> dict[str, float]:
+    """Steps/s, real-time factor and the largest torque jump under random actions per ``policy_dt``."""
+    out = {}
+    for dt in (0.005, 0.01, 0.02, 0.04):
+        env = gym.make(ENV_ID, policy_dt=dt, episode_seconds=max(seconds, 2.0))
+        r = _run(env, seconds)
+        ms = round(dt * 1e3)
+        out[f"env_steps_per_s_dt{ms}ms"] = r["steps_per_s"]
+        out[f"env_sim_rtf_dt{ms}ms"] = r["rtf"]
+        out[f"env_tau_max_jump_Nm_random_dt{ms}ms"] = r["tau_max_jump"]
+        env.close()
+    return out
+
+
+def all_cores_figures(seconds: float, workers: int) -> dict[str, float]:
+    """One env per worker process (gymnasium ``AsyncVectorEnv``, forkserver), random actions."""
+    envs = gym.make_vec(
+        ENV_ID, num_envs=workers, vectorization_mode="async", vector_kwargs={"context": "forkserver"},
+        episode_seconds=max(seconds, 2.0),
+    )
+    try:
+        envs.reset(seed=0)
+        envs.action_space.seed(0)
+        n = round(seconds / 0.02)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            envs.step(envs.action_space.sample())
+        wall = time.perf_counter() - t0
+    finally:
+        envs.close()
+    return {"env_steps_per_s_all_cores": n * workers / wall, "env_workers": float(workers)}
+
+
+def _zero_action_episode(task: tuple[str, dict, int]) -> tuple[bool, float, str]:
+    env_id, kwargs, seed = task
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=seed)
+    zero = np.zeros(env.action_space.shape, np.float32)
+    while True:
+        _, _, term, trunc, info = env.step(zero)
+        if term or trunc:
+            env.close()
+            return bool(term), float(info["sim_time_s"]), info["termination_reason"]
+
+
+def fall_rate_figures(episodes: int, seconds: float = 20.0, challenge: bool | dict = True,
+                      workers: int | None = None) -> dict[str, float]:
+    """Zero-action (baseline controller) fall rate with the challenge on, per terrain, over
+    ``episodes`` seeds (0, 1, ...), one process per core; ``WalkMixed-v0`` is the mixed entry."""
+    import multiprocessing as mp
+
+    tasks = [
+        ("toro_gym/Walk-v0", dict(terrain=t, challenge=challenge, episode_seconds=seconds), seed)
+        for t in toro_gym.WALK_TERRAINS
+        for seed in range(episodes)
+    ]
+    with mp.get_context("forkserver").Pool(workers or os.cpu_count()) as pool:
+        results = pool.map(_zero_action_episode, tasks, chunksize=1)
+    out = {}
+    for i, t in enumerate(toro_gym.WALK_TERRAINS):
+        res = results[i * episodes : (i + 1) * episodes]
+        out[f"fall_rate_{t}"] = sum(r[0] for r in res) / episodes
+        falls = [r[1] for r in res if r[0]]
+        out[f"fall_time_mean_s_{t}"] = float(np.mean(falls)) if falls else float("nan")
+    out["fall_episodes_per_terrain"] = float(episodes)
+    out["fall_episode_seconds"] = seconds
+    return out
+
+
+def render_frames(out_dir: Path, seconds: float = 8.0, terrains: tuple[str, ...] | None = None) -> list[Path]:
+    """One offscreen frame per terrain after ``seconds`` of zero-action walking (``MUJOCO_GL=egl``):
+    ``out_dir/env_<terrain>.png``."""
+    import imageio.v2 as imageio
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for t in terrains or toro_gym.WALK_TERRAINS:
+        env = gym.make("toro_gym/Walk-v0", terrain=t, episode_seconds=seconds + 2.0, render_mode="rgb_array")
+        env.reset(seed=0)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        for _ in range(round(seconds / env.unwrapped.policy_dt)):
+            _, _, term, _, _ = env.step(zero)
+            if term:
+                break
+        path = out_dir / f"env_{t}.png"
+        imageio.imwrite(path, env.render())
+        env.close()
+        paths.append(path)
+    return paths
+
+
+def env_figures(seconds: float = 10.0, workers: int | None = None) -> dict[str, float]:
+    """The env's throughput figures (see the module docstring); ``seconds`` simulated per measurement."""
+    workers = workers or os.cpu_count() or 1
+    load_before = os.getloadavg()[0]
+    env = gym.make(ENV_ID, episode_seconds=max(seconds, 2.0))
+    one = _run(env, seconds)
+    env.close()
+    figures = {
+        "env_steps_per_s_1proc": one["steps_per_s"],
+        "env_sim_rtf_1proc": one["rtf"],
+        "env_reset_s": one["reset_s"],
+    }
+    figures.update(all_cores_figures(seconds, workers))
+    figures["env_scaling_all_cores"] = figures["env_steps_per_s_all_cores"] / figures["env_steps_per_s_1proc"]
+    figures.update(policy_rate_figures(seconds / 2))
+    figures["load_avg_1min_before"] = load_before
+    figures["load_avg_1min_after"] = os.getloadavg()[0]
+    return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.bench_env", description=__doc__.splitlines()[0])
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--quick", action="store_true", help="2 simulated seconds per measurement (a smoke run)")
+    p.add_argument("--fall-episodes", type=int, default=0,
+                   help="also measure the baseline fall rate with the challenge on, over this many seeds")
+    p.add_argument("--frames", type=Path, default=None, help="write one rendered frame per terrain here")
+    args = p.parse_args(argv)
+    if args.frames is not None:
+        for path in render_frames(args.frames):
+            print(path)
+    figures = env_figures(seconds=2.0 if args.quick else 10.0)
+    if args.fall_episodes > 0:
+        figures.update(fall_rate_figures(args.fall_episodes))
+    figures = {k: float(np.round(v, 4)) for k, v in figures.items()}
+    text = json.dumps(figures, indent=2)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
