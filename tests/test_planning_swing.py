@@ -76,3 +76,26 @@ def test_world_rates_match_rotation_matrix_derivatives(x):
     wp, _ = rpy_to_world_rates(rpy(h), rpyd + rpydd * h, rpydd)
     wm, _ = rpy_to_world_rates(rpy(-h), rpyd - rpydd * h, rpydd)
     np.testing.assert_allclose(dw, (wp - wm) / (2 * h), atol=1e-7)
+
+
+def test_early_horizontal_end_lands_vertically_and_stays_c2():
+    """horizontal_end < 1: x, y, yaw at the target from then on; C^2 across every piece boundary."""
+    start = FootPose.from_arrays([0.0, 0.1, 0.0], yaw=0.0)
+    end = FootPose.from_arrays([0.3, 0.15, 0.02], yaw=0.2)
+    sw = SwingTrajectory(start, end, 0.15, apex=0.5, t_start=1.0, duration=1.0, horizontal_end=0.7)
+    assert len(sw.pieces) == 3
+    for t in (1.7, 1.8, 1.95, 2.0):
+        q, qd, qdd = sw.evaluate(t)
+        np.testing.assert_allclose(q[[0, 1, 5]], end.as_vector()[[0, 1, 5]], atol=1e-12)
+        np.testing.assert_allclose(qd[[0, 1, 5]], 0.0, atol=1e-10)
+    q1, qd1, qdd1 = sw.evaluate(2.0)
+    np.testing.assert_allclose(q1, end.as_vector(), atol=1e-12)
+    np.testing.assert_allclose(np.abs(qd1).max() + np.abs(qdd1).max(), 0.0, atol=1e-9)
+    assert sw.evaluate(1.7)[0][2] > 0.1  # still high when the horizontal motion is done
+    h = 1e-6
+    for t_b in (1.5, 1.7):  # the apex and the horizontal end
+        qm, dm, am = sw.evaluate(t_b - h)
+        qp, dp, ap = sw.evaluate(t_b + h)
+        np.testing.assert_allclose(qp, qm, atol=1e-5)  # differences over 2 h: O(h) terms only
+        np.testing.assert_allclose(dp, dm, atol=1e-4)
+        np.testing.assert_allclose(ap, am, atol=2e-3)

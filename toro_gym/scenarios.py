@@ -11,6 +11,11 @@ env episode and a baseline rollout run the same controller on the same terrain.
 | grass    | 0.15 m      | 0.9 / 0.3 s | 0.05 m      | grass, no terrain knowledge |
 | mattress | 0.10 m      | 1.2 / 0.8 s | 0.15 m      | gym mattress, stance-foot stabilization |
 | mixed    | 0.15 m      | 0.9 / 0.3 s | 0.12 m      | the course chains all of them |
+
+On the mattress and the mixed course the swing foot's horizontal motion ends at 70 % of the swing
+(``GaitConfig.swing_horizontal_end``) so that it lands vertically: with the paper's single quintic
+the toe arrives on a diagonal and catches the mattress's 8 cm edge (measured: the first step onto
+the mattress lands 7 cm short and the robot falls).
 """
 
 from __future__ import annotations
@@ -28,8 +33,8 @@ GAITS: dict[str, dict[str, float]] = {
     "rough": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
     "gravel": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
     "grass": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
-    "mattress": dict(step_length=0.10, t_ss=1.2, t_ds=0.8, step_height=0.15),
-    "mixed": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.12),
+    "mattress": dict(step_length=0.10, t_ss=1.2, t_ds=0.8, step_height=0.15, swing_horizontal_end=0.7),
+    "mixed": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.12, swing_horizontal_end=0.7),
 }
 
 

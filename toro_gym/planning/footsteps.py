@@ -77,6 +77,10 @@ class GaitConfig:
     """s, wrench transition duration T_a after touchdown and before lift-off."""
     swing_apex: float = 0.5
     """Fraction of the swing time at which the foot reaches its apex (end of the up polynomial)."""
+    swing_horizontal_end: float = 1.0
+    """Fraction of the swing time at which the horizontal motion ends (>= swing_apex; 1 = one
+    quintic over the whole swing, as in the paper); < 1 lands the foot vertically, which clears the
+    edge of a raised surface ahead (the mattress)."""
 
     def __post_init__(self) -> None:
         o = "GaitConfig"
@@ -102,6 +106,7 @@ class GaitConfig:
             "s (at most t_ds, t_init, t_final)",
         )
         check_range(o, "swing_apex", self.swing_apex, 0.1, 0.9)
+        check_range(o, "swing_horizontal_end", self.swing_horizontal_end, self.swing_apex, 1.0)
 
 
 def check_timing(owner: str, t_ss: float, t_ds: float, t_a: float) -> None:

@@ -187,7 +187,11 @@ class WalkingReference:
         self._swings = []
         for k, s in enumerate(steps):
             start = plan.feet_before(k)[s.foot]
-            self._swings.append(SwingTrajectory(start, s.pose, cfg.step_height, cfg.swing_apex))
+            self._swings.append(
+                SwingTrajectory(
+                    start, s.pose, cfg.step_height, cfg.swing_apex, horizontal_end=cfg.swing_horizontal_end
+                )
+            )
         # constant (pos, 0, 0, rpy, 0, 0) blocks of each foot's successive stances
         self._stat_blocks: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
         for foot in (LEFT, RIGHT):
@@ -259,12 +263,13 @@ class WalkingReference:
         for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
             entries.append((_STAT, blocks[n], t_td, lo))
             sw = self._swings[k]
-            f, g = sw.fractions
             T = td - lo
-            t_m = lo + f * T
-            starts += [lo, t_m, td]
-            entries.append((_SWING, sw.pieces[0], lo, f * T, sw.planar_rotation))
-            entries.append((_SWING, sw.pieces[1], t_m, g * T, sw.planar_rotation))
+            t_p = lo
+            for piece, w in zip(sw.pieces, sw.fractions):
+                starts.append(t_p)
+                entries.append((_SWING, piece, t_p, w * T, sw.planar_rotation))
+                t_p += w * T
+            starts.append(td)
             t_td = td
         entries.append((_STAT, blocks[-1], t_td, math.inf))
         return starts, entries

@@ -8,14 +8,13 @@ rest-to-rest quintic over the whole swing (normalised time ``s = (t - t_lo)/T``)
 
 The vertical motion is two rest-to-rest quintics: up from the lift-off height to the apex
 ``max(z0, z1) + step_height`` over ``[0, f T]`` and down to the touchdown height over
-``[f T, T]`` (``f = swing_apex``). Velocity and acceleration are zero at lift-off, at
+``[f T, T]`` (``f = swing_apex``); optionally the horizontal motion ends early
+(``horizontal_end``). Velocity and acceleration are zero at lift-off, at
 touchdown and (vertically) at the apex, so the foot reference is C^2 across the whole step.
 
-The swing is stored as two pieces (up, down), each a ``(6 powers, 6 coordinates)`` matrix of
-coefficients in the piece's own normalised time ``sigma in [0, 1]``. The x, y and angle
-coefficients of the down piece are the whole-swing quintic re-expanded about ``s = f`` (a
-quintic fit to its position, velocity and acceleration at both ends is that polynomial
-exactly; here it is computed by binomial expansion). Coefficients in normalised time do not
+The swing is stored as pieces split at the apex (and at ``horizontal_end``), each a ``(6 powers,
+6 coordinates)`` matrix of coefficients in the piece's own normalised time ``sigma in [0, 1]``:
+the quintics re-expanded on each piece by binomial expansion. Coefficients in normalised time do not
 depend on T, so retiming a step (replanning) only changes the piece durations.
 
 Angular velocity and acceleration are returned in the WORLD frame, consistent with the rpy
@@ -58,22 +57,29 @@ def poly_eval(c: np.ndarray, s: float, scale: float = 1.0) -> tuple[np.ndarray, 
     return p, dp * scale, ddp * scale * scale
 
 
-@lru_cache(maxsize=64)
-def _split_rest_to_rest(f: float) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients in sigma of r(f sigma) and r(f + (1 - f) sigma), r the unit rest-to-rest
-    quintic: the whole-swing quintic re-expanded on the up and down pieces (binomial expansion)."""
-    g = 1.0 - f
-    up = REST_TO_REST * f ** np.arange(6)
-    down = np.zeros(6)
+@lru_cache(maxsize=256)
+def _rest_to_rest_on(a: float, b: float) -> np.ndarray:
+    """Coefficients in sigma of r(a + b sigma), r the unit rest-to-rest quintic (binomial expansion):
+    the quintic re-expanded on a piece of its own normalised time."""
+    c = np.zeros(6)
     for j in range(6):
-        down[j] = g**j * sum(REST_TO_REST[k] * math.comb(k, j) * f ** (k - j) for k in range(j, 6))
-    up.flags.writeable = False
-    down.flags.writeable = False
-    return up, down
+        c[j] = b**j * sum(REST_TO_REST[k] * math.comb(k, j) * a ** (k - j) for k in range(j, 6))
+    c.flags.writeable = False
+    return c
+
+
+_HOLD = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+"""The unit quintic after its end: constant 1."""
 
 
 class SwingTrajectory:
-    """One swing from ``start`` to ``end`` over ``[t_start, t_start + duration]``."""
+    """One swing from ``start`` to ``end`` over ``[t_start, t_start + duration]``.
+
+    ``horizontal_end`` (fraction of the swing, >= ``apex``; 1 = the paper's single quintic) ends the
+    horizontal and angular motion early, so the foot comes down vertically over the rest of the
+    swing: clears the edge of a raised surface ahead (the mattress) that a foot arriving on a
+    diagonal would catch. The swing is split at the apex and at ``horizontal_end`` into up to three
+    polynomial pieces."""
 
     def __init__(
         self,
@@ -83,34 +89,44 @@ class SwingTrajectory:
         apex: float = 0.5,
         t_start: float = 0.0,
         duration: float = 1.0,
+        horizontal_end: float = 1.0,
     ):
         if not 0.0 < apex < 1.0:
             raise ValueError(f"SwingTrajectory.apex = {apex!r}: must be in (0, 1)")
         if height < 0.0:
             raise ValueError(f"SwingTrajectory.height = {height!r}: must be >= 0")
+        if not apex <= horizontal_end <= 1.0:
+            raise ValueError(f"SwingTrajectory.horizontal_end = {horizontal_end!r}: must be in [apex, 1]")
         self.start, self.end = start, end
         self.apex = float(apex)
         self.height = float(height)
         self.t_start = float(t_start)
         self.duration = float(duration)
         q0, q1 = start.as_vector(), end.as_vector()
-        f = self.apex
-        g = 1.0 - f
-        up_r, down_r = _split_rest_to_rest(f)
+        f, h = self.apex, float(horizontal_end)
         dq = q1 - q0
-        up = up_r[:, None] * dq[None, :]  # (6 powers, 6 coords) in the piece's own sigma
-        down = down_r[:, None] * dq[None, :]
-        up[0] += q0
-        down[0] += q0
         z_apex = max(q0[2], q1[2]) + self.height
-        up[:, 2] = REST_TO_REST * (z_apex - q0[2])
-        up[0, 2] = q0[2]
-        down[:, 2] = REST_TO_REST * (q1[2] - z_apex)
-        down[0, 2] = z_apex
-        self.pieces = (up, down)
-        """Coefficient matrices (6 powers, 6 coords) of the up and down pieces in sigma."""
-        self.fractions = (f, g)
+        bounds = sorted({0.0, f, h, 1.0})
+        pieces = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            w = b - a
+            # horizontal and angles: r(s / h) on [0, h], held after
+            r_xy = _rest_to_rest_on(a / h, w / h) if b <= h else _HOLD
+            piece = r_xy[:, None] * dq[None, :]
+            piece[0] += q0
+            # vertical: up quintic on [0, f], down quintic on [f, 1]
+            if b <= f:
+                piece[:, 2] = _rest_to_rest_on(a / f, w / f) * (z_apex - q0[2])
+                piece[0, 2] += q0[2]
+            else:
+                piece[:, 2] = _rest_to_rest_on((a - f) / (1 - f), w / (1 - f)) * (q1[2] - z_apex)
+                piece[0, 2] += z_apex
+            pieces.append(piece)
+        self.pieces = tuple(pieces)
+        """Coefficient matrices (6 powers, 6 coords) of the pieces in their own sigma in [0, 1]."""
+        self.fractions = tuple(b - a for a, b in zip(bounds[:-1], bounds[1:]))
         """Duration of each piece as a fraction of the swing time."""
+        self._ends = tuple(bounds[1:])
         self.planar_rotation = bool(q0[3] == q1[3] and q0[4] == q1[4])
         """Roll and pitch constant: omega = (0, 0, yaw') exactly."""
 
@@ -119,10 +135,12 @@ class SwingTrajectory:
         (rpy rates, not angular velocity); clamped to the end poses outside the swing."""
         s = (t - self.t_start) / self.duration
         s = min(max(s, 0.0), 1.0)
-        f, g = self.fractions
-        if s <= f:
-            return poly_eval(self.pieces[0], s / f, 1.0 / (f * self.duration))
-        return poly_eval(self.pieces[1], (s - f) / g, 1.0 / (g * self.duration))
+        a = 0.0
+        for piece, w, b in zip(self.pieces, self.fractions, self._ends):
+            if s <= b or b == 1.0:
+                return poly_eval(piece, (s - a) / w, 1.0 / (w * self.duration))
+            a = b
+        raise AssertionError("unreachable")
 
 
 def rpy_to_world_rates(rpy, rpy_d, rpy_dd) -> tuple[np.ndarray, np.ndarray]:
