@@ -1,0 +1,765 @@
+"""PPO (Stable-Baselines3) on the residual walking envs: the policy learns residuals on the step timing
+and the MPC weights on top of the model-based controller (a zero action is the baseline).
+
+    python -m train.ppo --env-id toro_gym/WalkMixed-v0 --total-timesteps 1000000 --out runs/mixed
+    python -m train.ppo --out runs/mixed --resume        # continue: model, VecNormalize, step count
+
+``--out`` receives: ``config.json`` (the resolved :class:`TrainConfig`), ``model.zip`` +
+``vecnormalize.pkl`` (at the end, on Ctrl-C / SIGTERM and on a crash), ``checkpoints/ppo_<N>_steps.zip``
++ ``checkpoints/ppo_vecnormalize_<N>_steps.pkl``, ``best/best_model.zip`` + ``best/vecnormalize.pkl``
+(best evaluation so far), ``eval/evaluations.npz`` and TensorBoard logs in ``tb/``. Models and
+statistics are written atomically (a temporary file in the same folder, then ``os.replace``). The
+layout, the CLI and the logged scalars are documented in docs/training.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import contextlib
+import dataclasses
+import inspect
+import json
+import math
+import os
+import pickle
+import re
+import signal
+import sys
+import tempfile
+import threading
+import types
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO, Union, get_args, get_origin, get_type_hints
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.logger import TensorBoardOutputFormat
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor, VecNormalize
+
+import toro_gym
+from toro_gym._validate import check_choice, check_range
+from toro_gym.envs.walk import ACTION_NAMES, REWARD_TERMS
+
+ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+CHECKPOINT_PREFIX = "ppo"
+MODEL_FILE = "model.zip"
+STATS_FILE = "vecnormalize.pkl"
+CONFIG_FILE = "config.json"
+EXIT_INTERRUPTED = 130
+"""Exit status after Ctrl-C / SIGTERM (the checkpoint is saved first), as a shell reports SIGINT."""
+POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades")
+"""Env arguments that define what an action and an observation mean: an evaluation must reuse the
+training run's values (the reward weights, terrain and challenge it may change)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on; saved as ``config.json`` beside the model."""
+
+    env_id: str = "toro_gym/WalkMixed-v0"
+    """Registered Gymnasium id (any; the toro_gym ids are registered by ``import toro_gym``)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of gym.make, as JSON, e.g. '{"episode_seconds": 10}'; an episode_seconds
+    longer than the ids' 20 s also lengthens the TimeLimit."""
+    out: Path = Path("runs/ppo")
+    """Output folder: config, models, checkpoints, TensorBoard logs."""
+    total_timesteps: int = 1_000_000
+    """Env steps to train for, in total (a resumed run stops at the same total)."""
+    n_envs: int = 0
+    """Parallel training envs; 0 = one per available CPU core."""
+    vec_env: str = "subproc"
+    """'subproc' (SubprocVecEnv, one process per env) or 'dummy' (all in this process)."""
+    seed: int = 0
+    """Seed of torch, numpy and the envs (env i gets seed + i); a resumed run reseeds with
+    seed + its step count."""
+    resume: bool = False
+    """Continue the run in --out from its latest checkpoint: model, optimizer, VecNormalize statistics
+    and step count; options given on the command line override the saved config.json."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (constant)."""
+    n_steps: int = 1024
+    """Env steps per env and rollout (a rollout is n_steps * n_envs transitions)."""
+    batch_size: int = 256
+    """Minibatch size of the PPO update."""
+    n_epochs: int = 10
+    """Passes over each rollout."""
+    gamma: float = 0.99
+    """Discount factor per env step (0.02 s: a horizon of about 2 s)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO ratio clipping."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value-loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Gradient-norm clipping."""
+    target_kl: float | None = 0.03
+    """Stop a rollout's update epochs early once the approximate KL exceeds 1.5 x this; 'none' = never."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the policy and of the value network (separate networks)."""
+    activation: str = "tanh"
+    """Hidden activation: 'tanh' or 'relu'."""
+    log_std_init: float = -1.75
+    """Initial log standard deviation of the Gaussian policy (-1.75: 0.17 in action units)."""
+    zero_init_action: bool = True
+    """Zero the policy's last layer so that the initial mean action is exactly 0: the baseline."""
+    norm_obs: bool = True
+    """VecNormalize: normalize observations by running statistics."""
+    norm_reward: bool = True
+    """VecNormalize: scale rewards by the running std of the discounted return."""
+    clip_obs: float = 10.0
+    """VecNormalize: clip normalized observations to +-this."""
+    eval_freq: int = 50_000
+    """Evaluate (deterministic actions, the same seeds each time) every this many env steps; 0 = never."""
+    eval_episodes: int = 4
+    """Episodes per evaluation."""
+    checkpoint_freq: int = 50_000
+    """Write a checkpoint every this many env steps; 0 = only at the end, on Ctrl-C and on a crash."""
+    progress_bar: bool = True
+    """Show SB3's progress bar (tqdm + rich)."""
+    device: str = "cpu"
+    """Torch device: 'cpu', 'cuda' or 'auto' (the 2 x 64 network is fastest on the CPU)."""
+    torch_threads: int = 1
+    """Torch CPU threads of the learner process (the env workers use the other cores)."""
+    verbose: int = 1
+    """SB3 verbosity: 0 silent, 1 training summaries, 2 debug."""
+
+    def __post_init__(self) -> None:
+        o = "TrainConfig"
+        if self.env_id not in gym.registry:
+            raise ValueError(f"{o}.env_id = {self.env_id!r}: not a registered Gymnasium id "
+                             f"(this package's: {', '.join(toro_gym.ENV_IDS)})")
+        hints = get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if hints[f.name] is int and (not isinstance(v, int) or isinstance(v, bool)):
+                raise ValueError(f"{o}.{f.name} = {v!r}: must be an integer")
+        if not isinstance(self.env_kwargs, dict):
+            raise ValueError(f"{o}.env_kwargs = {self.env_kwargs!r}: must be a JSON object (dict)")
+        check_range(o, "total_timesteps", self.total_timesteps, 1, 10**12)
+        check_range(o, "n_envs", self.n_envs, 0, 1024)
+        check_choice(o, "vec_env", self.vec_env, ("subproc", "dummy"))
+        check_range(o, "seed", self.seed, 0, 2**31 - 1)
+        check_choice(o, "resume", self.resume, (False, True))
+        check_range(o, "learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        check_range(o, "n_steps", self.n_steps, 2, 10**7)
+        check_range(o, "batch_size", self.batch_size, 2, 10**7)
+        check_range(o, "n_epochs", self.n_epochs, 1, 1000)
+        check_range(o, "gamma", self.gamma, 0.0, 1.0, lo_open=True)
+        check_range(o, "gae_lambda", self.gae_lambda, 0.0, 1.0)
+        check_range(o, "clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
+        check_range(o, "ent_coef", self.ent_coef, 0.0, 1.0)
+        check_range(o, "vf_coef", self.vf_coef, 0.0, 10.0)
+        check_range(o, "max_grad_norm", self.max_grad_norm, 0.0, 1e3, lo_open=True)
+        if self.target_kl is not None:
+            check_range(o, "target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
+        if not self.net_arch:
+            raise ValueError(f"{o}.net_arch = {self.net_arch!r}: must list at least one layer width")
+        for width in self.net_arch:
+            check_range(o, "net_arch", width, 1, 4096)
+        check_choice(o, "activation", self.activation, tuple(ACTIVATIONS))
+        check_range(o, "log_std_init", self.log_std_init, -10.0, 2.0)
+        for name in ("zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
+            check_choice(o, name, getattr(self, name), (False, True))
+        check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
+        check_range(o, "eval_freq", self.eval_freq, 0, 10**12)
+        check_range(o, "eval_episodes", self.eval_episodes, 1, 10**4)
+        check_range(o, "checkpoint_freq", self.checkpoint_freq, 0, 10**12)
+        check_choice(o, "device", self.device, ("cpu", "cuda", "auto"))
+        check_range(o, "torch_threads", self.torch_threads, 1, 256)
+        check_range(o, "verbose", self.verbose, 0, 2)
+
+    # ------------------------------------------------------------------ JSON
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict (paths as strings, tuples as lists)."""
+        d = dataclasses.asdict(self)
+        d["out"] = str(self.out)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_json`; unknown keys raise ValueError naming the valid ones."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        bad = sorted(set(d) - set(names))
+        if bad:
+            raise ValueError(f"TrainConfig: unknown field(s) {bad}; valid: {names}")
+        d = dict(d)
+        if "out" in d:
+            d["out"] = Path(d["out"])
+        if "net_arch" in d:
+            d["net_arch"] = tuple(d["net_arch"])
+        return cls(**d)
+
+
+# ---------------------------------------------------------------------------- command line
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring below each field of a dataclass (read from its source), whitespace collapsed."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _optional_float(text: str) -> float | None:
+    return None if text.strip().lower() == "none" else float(text)
+
+
+def _json_object(text: str) -> dict:
+    value = json.loads(text)
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a JSON object")
+    return value
+
+
+def build_parser(cls: type = TrainConfig, prog: str = "python -m train.ppo") -> argparse.ArgumentParser:
+    """One ``--option`` per dataclass field (``_`` -> ``-``), its docstring and default as help.
+    Options not given stay absent from the parsed namespace (``argparse.SUPPRESS``), so that they
+    can override a saved config."""
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
+                                argument_default=argparse.SUPPRESS)
+    hints, docs, defaults = get_type_hints(cls), field_docs(cls), cls()
+    for f in dataclasses.fields(cls):
+        hint, default = hints[f.name], getattr(defaults, f.name)
+        shown = json.dumps(default) if isinstance(default, dict) else default
+        kw: dict[str, Any] = {"help": f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")}
+        if hint is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif get_origin(hint) is tuple:
+            kw.update(nargs="+", type=get_args(hint)[0], metavar="N")
+        elif hint == dict[str, Any]:
+            kw.update(type=_json_object, metavar="JSON")
+        elif get_origin(hint) in (Union, types.UnionType):  # X | None
+            kw.update(type=_optional_float if float in get_args(hint) else str)
+        else:
+            kw["type"] = hint
+        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **kw)
+    return p
+
+
+def config_from_args(argv: list[str] | None = None) -> TrainConfig:
+    """The run's config: the defaults, or with ``--resume`` the run's saved config.json, overridden by
+    the options given (raises ValueError naming a bad field)."""
+    given = vars(build_parser().parse_args(argv))
+    if given.get("net_arch") is not None:
+        given["net_arch"] = tuple(given["net_arch"])
+    base = TrainConfig()
+    out = Path(given.get("out", base.out))
+    if given.get("resume") and (out / CONFIG_FILE).exists():
+        base = TrainConfig.from_json(json.loads((out / CONFIG_FILE).read_text()))
+    return dataclasses.replace(base, **given)
+
+
+FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "norm_obs",
+                    "norm_reward", "clip_obs")
+"""Fields a resumed run cannot change (the network and the meaning of its inputs and outputs)."""
+
+
+# ---------------------------------------------------------------------------- environments
+def make_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``gym.make`` keyword arguments: ``env_kwargs`` plus, when they set ``episode_seconds``, a
+    ``max_episode_steps`` that lets the episode run its full length."""
+    kw = dict(env_kwargs)
+    if "episode_seconds" in kw and "max_episode_steps" not in kw:
+        dt = kw.get("policy_dt", toro_gym.WALK_POLICY_DT)
+        kw["max_episode_steps"] = math.ceil(kw["episode_seconds"] / dt - 1e-9)
+    return kw
+
+
+class EnvFactory:
+    """Picklable env constructor for SubprocVecEnv workers. The worker ignores SIGINT: Ctrl-C reaches
+    the whole process group, and only the learner should react (by saving a checkpoint)."""
+
+    def __init__(self, env_id: str, env_kwargs: dict[str, Any], ignore_sigint: bool):
+        self.env_id, self.kwargs, self.ignore_sigint = env_id, make_kwargs(env_kwargs), ignore_sigint
+
+    def __call__(self) -> gym.Env:
+        if self.ignore_sigint:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        import toro_gym  # noqa: F401  (registers the ids in a fresh worker process)
+
+        return gym.make(self.env_id, **self.kwargs)
+
+
+def make_vec_env(cfg: TrainConfig, n: int) -> VecEnv:
+    """``n`` envs (subprocesses unless ``cfg.vec_env == 'dummy'`` or ``n == 1``) with episode statistics."""
+    subproc = cfg.vec_env == "subproc" and n > 1
+    fns = [EnvFactory(cfg.env_id, cfg.env_kwargs, ignore_sigint=subproc) for _ in range(n)]
+    venv = SubprocVecEnv(fns, start_method="forkserver") if subproc else DummyVecEnv(fns)
+    return VecMonitor(venv)
+
+
+def close_vec_env(venv: VecEnv, graceful: bool) -> None:
+    """Close ``venv``; after an interruption, terminate SubprocVecEnv workers instead: a step cut short
+    leaves replies in their pipes that ``close()`` would wait for in the wrong order (and hang)."""
+    inner = venv.unwrapped
+    if graceful or not isinstance(inner, SubprocVecEnv):
+        with contextlib.suppress(Exception):
+            venv.close()
+        return
+    for proc in inner.processes:
+        proc.terminate()
+    for proc in inner.processes:
+        proc.join(timeout=10)
+    inner.closed = True
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+# ---------------------------------------------------------------------------- atomic files
+def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
+    """Write ``path`` through a temporary file in the same folder, then ``os.replace``: a reader (or a
+    crash) sees the old file or the new one, never a partial one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM until the block is done (a model and its statistics are saved as a pair);
+    a signal that arrived meanwhile is then handed to the handler it found."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum))
+           for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if pending:
+            handler = old[pending[0]]
+            if callable(handler):
+                handler(pending[0], None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), pending[0])
+
+
+def save_policy(model: PPO, model_path: Path, stats_path: Path | None) -> None:
+    """Save the model and its VecNormalize statistics atomically, statistics first (so that a model file
+    always has its statistics)."""
+    with deferred_interrupts():
+        vn = model.get_vec_normalize_env()
+        if stats_path is not None and vn is not None:
+            atomic_write(stats_path, lambda f: pickle.dump(vn, f))
+        atomic_write(model_path, model.save)
+
+
+def checkpoint_paths(folder: Path, steps: int, prefix: str = CHECKPOINT_PREFIX) -> tuple[Path, Path]:
+    """SB3 CheckpointCallback's names: ``<prefix>_<N>_steps.zip``, ``<prefix>_vecnormalize_<N>_steps.pkl``."""
+    return folder / f"{prefix}_{steps}_steps.zip", folder / f"{prefix}_vecnormalize_{steps}_steps.pkl"
+
+
+def latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
+    """(model, statistics, steps) of the checkpoint with the largest step count whose two files exist."""
+    found = []
+    for path in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
+        m = re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip", path.name)
+        if m:
+            model, stats = checkpoint_paths(folder, int(m.group(1)))
+            if stats.exists():
+                found.append((int(m.group(1)), model, stats))
+    if not found:
+        return None
+    steps, model, stats = max(found)
+    return model, stats, steps
+
+
+def find_vecnormalize(model_path: Path) -> Path | None:
+    """The VecNormalize statistics of a model file: ``<prefix>_vecnormalize_<N>_steps.pkl`` beside an SB3
+    checkpoint ``<prefix>_<N>_steps.zip``; else ``vecnormalize.pkl`` in its folder (this script's
+    ``model.zip`` and ``best/best_model.zip``); else rl_zoo3's ``<folder>/<stem>/vecnormalize.pkl``."""
+    model_path = Path(model_path)
+    m = re.fullmatch(r"(.*)_(\d+)_steps\.zip", model_path.name)
+    candidates = []
+    if m:
+        candidates.append(checkpoint_paths(model_path.parent, int(m.group(2)), m.group(1))[1])
+    candidates += [model_path.parent / STATS_FILE, model_path.parent / model_path.stem / STATS_FILE]
+    return next((c for c in candidates if c.exists()), None)
+
+
+def find_config(model_path: Path) -> TrainConfig | None:
+    """The training config of a model file: ``config.json`` in its folder or the folder above
+    (checkpoints/ and best/ are one level down); None when there is none."""
+    for folder in (Path(model_path).parent, Path(model_path).parent.parent):
+        path = folder / CONFIG_FILE
+        if path.exists():
+            return TrainConfig.from_json(json.loads(path.read_text()))
+    return None
+
+
+# ---------------------------------------------------------------------------- policy
+def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """SB3 ``policy_kwargs``: separate policy and value MLPs; orthogonal init (the action layer with
+    gain 0.01, zeroed on top by :func:`zero_action_head` when asked)."""
+    arch = list(cfg.net_arch)
+    return dict(net_arch=dict(pi=arch, vf=list(arch)), activation_fn=ACTIVATIONS[cfg.activation],
+                log_std_init=cfg.log_std_init, ortho_init=True)
+
+
+def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The PPO hyperparameters of the config (also applied to a resumed model)."""
+    names = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+             "ent_coef", "vf_coef", "max_grad_norm", "target_kl")
+    return {n: getattr(cfg, n) for n in names}
+
+
+def zero_action_head(model: PPO) -> None:
+    """Zero the weights and bias of the policy's output layer: the mean action is 0 for every
+    observation (the model-based baseline) while the gradient w.r.t. the layer is not."""
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
+class TrainedPolicy:
+    """A saved model with its VecNormalize statistics (eval mode) and training config, for rollouts."""
+
+    def __init__(self, model: PPO, obs_norm: VecNormalize | None, config: TrainConfig | None, path: Path):
+        self.model, self.obs_norm, self.config, self.path = model, obs_norm, config, Path(path)
+        if obs_norm is not None:
+            obs_norm.training = False
+
+    @classmethod
+    def load(cls, path: Path, device: str = "cpu") -> TrainedPolicy:
+        """Load ``path`` (a model zip) and the statistics :func:`find_vecnormalize` finds for it;
+        raises FileNotFoundError when either is missing."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy {path}: no such file")
+        stats = find_vecnormalize(path)
+        if stats is None:
+            raise FileNotFoundError(
+                f"policy {path}: no VecNormalize statistics beside it (looked for "
+                f"<prefix>_vecnormalize_<N>_steps.pkl, {STATS_FILE}, {path.stem}/{STATS_FILE})"
+            )
+        with open(stats, "rb") as f:
+            obs_norm = pickle.load(f)
+        return cls(PPO.load(path, device=device), obs_norm, find_config(path), path)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The training run's :data:`POLICY_ENV_KWARGS` (empty without a config: the env defaults)."""
+        kw = self.config.env_kwargs if self.config is not None else {}
+        return {k: kw[k] for k in POLICY_ENV_KWARGS if k in kw}
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action (the Gaussian's mean, clipped to the action space) for one observation."""
+        o = obs[None]
+        if self.obs_norm is not None:
+            o = self.obs_norm.normalize_obs(o)
+        action, _ = self.model.predict(o, deterministic=True)
+        return action[0]
+
+
+# ---------------------------------------------------------------------------- callbacks
+class WalkMetricsCallback(BaseCallback):
+    """TensorBoard scalars from the walking env's ``info``, one value per rollout (absent when the
+    rollout has no finished episode): ``walk/fall_rate`` (fraction of the episodes ended in the
+    rollout with ``info["fell"]``), ``walk/episodes``, ``walk/distance_m`` (forward CoM travel at the
+    episode end); per env step: ``walk/dcm_err_mm`` (|DCM - reference| in the horizontal plane),
+    ``walk/residual_abs/<action>`` (mean |a_i| of the clipped action), ``walk/residual_abs_mean``,
+    ``walk/t_ss``, ``walk/t_ds`` (commanded timing, s) and ``walk/reward/<term>``. Also writes a
+    TensorBoard custom-scalars layout ("walking") that groups them with the evaluation's.
+    Usable from rl_zoo3 (``callback: train.ppo.WalkMetricsCallback``)."""
+
+    def _on_training_start(self) -> None:
+        layout = {"walking": {
+            "fall rate": ["Multiline", ["walk/fall_rate", "eval/fall_rate"]],
+            "distance, m": ["Multiline", ["walk/distance_m", "eval/distance_m"]],
+            "DCM error, mm": ["Multiline", ["walk/dcm_err_mm"]],
+            "residual |a|": ["Multiline", ["walk/residual_abs"]],
+            "step timing, s": ["Multiline", ["walk/t_ss", "walk/t_ds"]],
+            "reward terms": ["Multiline", ["walk/reward/"]],
+        }}
+        for fmt in self.logger.output_formats:
+            if isinstance(fmt, TensorBoardOutputFormat):
+                fmt.writer.add_custom_scalars(layout)
+
+    def _on_rollout_start(self) -> None:
+        self._abs = None
+        self._n = 0
+        self._sums: dict[str, float] = {}
+        self._counts: dict[str, int] = {}
+        self._fell: list[bool] = []
+        self._dist: list[float] = []
+
+    def _add(self, key: str, value: float) -> None:
+        self._sums[key] = self._sums.get(key, 0.0) + value
+        self._counts[key] = self._counts.get(key, 0) + 1
+
+    def _on_step(self) -> bool:
+        a = np.abs(np.asarray(self.locals.get("clipped_actions", self.locals["actions"]), dtype=float))
+        a = a.reshape(a.shape[0], -1)
+        self._abs = a.sum(axis=0) if self._abs is None else self._abs + a.sum(axis=0)
+        self._n += a.shape[0]
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if "dcm" in info and "dcm_ref" in info:
+                e = np.asarray(info["dcm"][:2]) - np.asarray(info["dcm_ref"][:2])
+                self._add("dcm_err_mm", 1e3 * float(np.hypot(e[0], e[1])))
+            for key in ("t_ss", "t_ds"):
+                if key in info:
+                    self._add(key, float(info[key]))
+            for term in REWARD_TERMS:
+                if f"reward_{term}" in info:
+                    self._add(f"reward/{term}", float(info[f"reward_{term}"]))
+            if done:
+                self._fell.append(bool(info.get("fell", False)))
+                self._dist.append(float(info.get("distance_m", math.nan)))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        rec = self.logger.record
+        if self._n:
+            mean_abs = self._abs / self._n
+            names = ACTION_NAMES if mean_abs.size == len(ACTION_NAMES) else range(mean_abs.size)
+            for name, v in zip(names, mean_abs):
+                rec(f"walk/residual_abs/{name}", float(v))
+            rec("walk/residual_abs_mean", float(mean_abs.mean()))
+        for key, s in self._sums.items():
+            rec(f"walk/{key}", s / self._counts[key])
+        if self._fell:
+            rec("walk/fall_rate", float(np.mean(self._fell)))
+            rec("walk/episodes", len(self._fell))
+            rec("walk/distance_m", float(np.nanmean(self._dist)) if np.isfinite(self._dist).any() else 0.0)
+
+
+class ResidualInitCallback(BaseCallback):
+    """rl_zoo3 hook (``callback: train.ppo.ResidualInitCallback``): :func:`zero_action_head` at the start
+    of a fresh run, so that rl_zoo3 also starts from the baseline (a continued run is left alone)."""
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps == 0:
+            zero_action_head(self.model)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class AtomicCheckpointCallback(CheckpointCallback):
+    """CheckpointCallback that saves the model and its VecNormalize statistics atomically
+    (``<prefix>_<N>_steps.zip`` and ``<prefix>_vecnormalize_<N>_steps.pkl``); :meth:`save` on demand."""
+
+    def _on_step(self) -> bool:
+        if self.save_freq > 0 and self.n_calls % self.save_freq == 0:
+            self.save()
+        return True
+
+    def save(self) -> Path:
+        steps = self.model.num_timesteps
+        model_path, stats_path = checkpoint_paths(Path(self.save_path), steps, self.name_prefix)
+        save_policy(self.model, model_path, stats_path)
+        if self.verbose >= 1:
+            print(f"checkpoint: {model_path}", flush=True)
+        return model_path
+
+
+class SaveBestCallback(BaseCallback):
+    """``callback_on_new_best`` of the EvalCallback: ``best_model.zip`` + ``vecnormalize.pkl``, atomically."""
+
+    def __init__(self, folder: Path):
+        super().__init__()
+        self.folder = Path(folder)
+
+    def _on_step(self) -> bool:
+        save_policy(self.model, self.folder / "best_model.zip", self.folder / STATS_FILE)
+        return True
+
+
+class WalkEvalCallback(EvalCallback):
+    """EvalCallback on the same episodes every time (the eval envs are reseeded with ``eval_seed``
+    before each evaluation) that also logs ``eval/fall_rate`` and ``eval/distance_m``."""
+
+    def __init__(self, *args, eval_seed: int, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.eval_seed = eval_seed
+        self._fell: list[bool] = []
+        self._dist: list[float] = []
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            self.eval_env.seed(self.eval_seed)
+            self._fell, self._dist = [], []
+        return super()._on_step()
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        super()._log_success_callback(locals_, globals_)
+        if locals_["done"]:
+            info = locals_["info"]
+            self._fell.append(bool(info.get("fell", False)))
+            self._dist.append(float(info.get("distance_m", 0.0)))
+            # recorded before the EvalCallback dumps its results: the means over all eval episodes
+            self.logger.record("eval/fall_rate", float(np.mean(self._fell)))
+            self.logger.record("eval/distance_m", float(np.mean(self._dist)))
+
+
+# ---------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` leaves behind."""
+
+    model_path: Path
+    """``<out>/model.zip`` (its statistics: ``<out>/vecnormalize.pkl``)."""
+    checkpoint_path: Path
+    """The checkpoint written last, named by its step count."""
+    num_timesteps: int
+    interrupted: bool
+    """True when Ctrl-C / SIGTERM stopped the run (its state is saved)."""
+
+
+class RunError(ValueError):
+    """The run cannot start as asked (nothing to resume, a run already there, a frozen field changed)."""
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _write_config(cfg: TrainConfig) -> None:
+    text = json.dumps(cfg.to_json(), indent=2) + "\n"
+    atomic_write(cfg.out / CONFIG_FILE, lambda f: f.write(text.encode()))
+
+
+def _load_for_resume(cfg: TrainConfig, venv: VecEnv, tb: Path) -> tuple[PPO, VecNormalize]:
+    found = latest_checkpoint(cfg.out / "checkpoints")
+    if found is None:
+        raise RunError(f"--resume: no checkpoint (model and statistics) in {cfg.out / 'checkpoints'}")
+    model_path, stats_path, _ = found
+    saved = find_config(model_path)
+    if saved is not None:
+        changed = [n for n in FROZEN_ON_RESUME if getattr(saved, n) != getattr(cfg, n)]
+        if changed:
+            raise RunError(f"--resume: {changed} differ from the run's config.json; they cannot change")
+    vn = VecNormalize.load(str(stats_path), venv)
+    vn.training = True
+    model = PPO.load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb), verbose=cfg.verbose,
+                     **ppo_kwargs(cfg))
+    model.set_random_seed(cfg.seed + model.num_timesteps)
+    print(f"resuming {model_path} at {model.num_timesteps} steps", flush=True)
+    return model, vn
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Train (or resume) as ``cfg`` says; always leaves a loadable model and checkpoint behind, also
+    after Ctrl-C, SIGTERM or an exception (which is re-raised after saving)."""
+    ckpt_dir = cfg.out / "checkpoints"
+    if not cfg.resume and latest_checkpoint(ckpt_dir) is not None:
+        raise RunError(f"{cfg.out} already holds a run: pass --resume to continue it, or another --out")
+    torch.set_num_threads(cfg.torch_threads)
+    n = cfg.n_envs or available_cores()
+    cfg = dataclasses.replace(cfg, n_envs=n)
+    tb = cfg.out / "tb"
+    venv = make_vec_env(cfg, n)
+    eval_env = None
+    graceful = False  # until learn() returns: the workers may hold unread replies
+    try:
+        if cfg.resume:
+            model, vn = _load_for_resume(cfg, venv, tb)
+        else:
+            set_random_seed(cfg.seed)
+            vn = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,
+                              gamma=cfg.gamma)
+            model = PPO("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
+                        seed=cfg.seed, device=cfg.device, verbose=cfg.verbose, **ppo_kwargs(cfg))
+            if cfg.zero_init_action:
+                zero_action_head(model)
+        _write_config(cfg)
+        checkpoint = AtomicCheckpointCallback(
+            max(cfg.checkpoint_freq // n, 1) if cfg.checkpoint_freq else 0, str(ckpt_dir),
+            name_prefix=CHECKPOINT_PREFIX, verbose=cfg.verbose,
+        )
+        callbacks: list[BaseCallback] = [WalkMetricsCallback(), checkpoint]
+        if cfg.eval_freq > 0:
+            n_eval = min(n, cfg.eval_episodes)
+            eval_env = VecNormalize(make_vec_env(cfg, n_eval), training=False, norm_obs=cfg.norm_obs,
+                                    norm_reward=False, clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+            callbacks.append(WalkEvalCallback(
+                eval_env, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_freq // n, 1),
+                log_path=str(cfg.out / "eval"), best_model_save_path=None, deterministic=True,
+                callback_on_new_best=SaveBestCallback(cfg.out / "best"), eval_seed=cfg.seed + 10_000,
+                verbose=cfg.verbose,
+            ))
+        remaining = cfg.total_timesteps - model.num_timesteps
+        interrupted = False
+        graceful = remaining <= 0
+        if remaining > 0:
+            # also when started with SIGINT ignored (a background job): kill -INT then saves, too
+            old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+            old_term = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+            print(f"training {cfg.env_id} with {n} envs from step {model.num_timesteps} to "
+                  f"{cfg.total_timesteps}; output in {cfg.out}", flush=True)
+            try:
+                model.learn(remaining, callback=callbacks, progress_bar=cfg.progress_bar,
+                            reset_num_timesteps=not cfg.resume, tb_log_name="PPO")
+                graceful = True
+            except KeyboardInterrupt:
+                interrupted = True
+                print(f"\ninterrupted at {model.num_timesteps} steps: saving", flush=True)
+            except BaseException:
+                checkpoint.init_callback(model)
+                checkpoint.save()
+                save_policy(model, cfg.out / MODEL_FILE, cfg.out / STATS_FILE)
+                raise
+            finally:
+                signal.signal(signal.SIGINT, old_int)
+                signal.signal(signal.SIGTERM, old_term)
+        checkpoint.init_callback(model)
+        ckpt_path = checkpoint.save()
+        save_policy(model, cfg.out / MODEL_FILE, cfg.out / STATS_FILE)
+        print(f"saved {cfg.out / MODEL_FILE} ({model.num_timesteps} steps)", flush=True)
+        return TrainResult(cfg.out / MODEL_FILE, ckpt_path, model.num_timesteps, interrupted)
+    finally:
+        for env in (eval_env, venv):
+            if env is not None:
+                close_vec_env(env, graceful)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        cfg = config_from_args(argv)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:
+        result = train(cfg)
+    except RunError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return EXIT_INTERRUPTED if result.interrupted else 0
+
+
+if __name__ == "__main__":
+    # run through the importable module, so that pickled classes refer to train.ppo, not __main__
+    from train import ppo
+
+    sys.exit(ppo.main())
