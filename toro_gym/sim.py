@@ -106,6 +106,10 @@ class SimConfig:
     """Std of white noise on each ankle F/T torque component, N m."""
     ft_bias_force: float = 0.0
     """Constant offset of each ankle F/T's vertical force (a calibration error), N."""
+    swing_from_measured: bool = True
+    """At the start of each lift-off transition, move the stance foot's reference to its measured
+    pose, so the swing starts where the foot really is (sunk into foam, slipped) instead of pulling
+    it back to the planned foothold (``WalkingReference.relocate_stance_foot``)."""
     momentum_estimator: str = "kinematic"
     """Where the MPC's momentum state comes from: ``"kinematic"`` (pinocchio's centroidal map at the
     measured state) or ``"kf"`` (the momentum Kalman filter fusing it with the ankle F/T wrenches)."""
@@ -201,6 +205,7 @@ class ClosedLoop:
         if self.cfg.momentum_estimator == "kf":
             self.kf = MomentumKF(MomentumKFConfig(mass=self.dyn.mass))
             self.kf.reset(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
+        self._prev_weight = self.sample.contact_weight.copy()
         self.com_ref = self.sample.com_pos.copy()
         """The walking reference's CoM position at the last tick (what the metrics compare to)."""
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
@@ -276,6 +281,8 @@ class ClosedLoop:
             self.kf.predict(self.ft_wrench, self.dyn.p_feet, CONTROL_DT)
             self.kf.update(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
         self.reference.sample(self.t, self.sample)
+        if self.cfg.swing_from_measured and self._relocate_lifting_feet():
+            self.reference.sample(self.t, self.sample)
         self.com_ref[:] = self.sample.com_pos  # the planner's, before the MPC shapes it
         mpc = self.mpc
         if mpc is None:
@@ -296,6 +303,19 @@ class ClosedLoop:
         self.tick_count += 1
         if not np.isfinite(d.qacc).all() or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
             self.diverged = True
+
+    def _relocate_lifting_feet(self) -> bool:
+        """Relocate a stance foot whose lift-off transition starts now (its contact weight just left 1)."""
+        w = self.sample.contact_weight
+        moved = False
+        for i in (LEFT, RIGHT):
+            if self._prev_weight[i] >= 1.0 and w[i] < 1.0 and self.sample.contact[i]:
+                R = self.dyn.R_feet[i]
+                rpy = (math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))), yaw_of(R))
+                pose = FootPose.from_arrays(self.dyn.p_feet[i], rpy=rpy)
+                moved |= self.reference.relocate_stance_foot(self.t, i, pose)
+        self._prev_weight[:] = w
+        return moved
 
     def _apply_pushes(self) -> None:
         f = self.data.xfrc_applied[self.torso_id]

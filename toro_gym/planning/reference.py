@@ -363,6 +363,30 @@ class WalkingReference:
         self._dcm = self._dcm.spliced(t_now, tail)
         return True
 
+    def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
+        """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
+        the next swing (which then starts from ``pose``) use it; the swing's target, the VRP and the
+        CoM reference are unchanged. Meant for the start of the lift-off transition, when the foot's
+        wrench is still fully the QP's (contact weight 1), so the reference step has no effect on the
+        torques: the swing then starts from where the foot really is (after sinking into foam or
+        slipping) instead of pulling it back to the planned foothold. Returns False (and changes
+        nothing) if ``foot`` has no swing left or is swinging at ``t_now``."""
+        swings = self.schedule.swings[foot]
+        n = sum(1 for _, td, _ in swings if td <= t_now)
+        if n >= len(swings) or swings[n][0] <= t_now:
+            return False
+        k = swings[n][2]
+        block = self._stat_blocks[foot][n]
+        block[0] = pose.pos
+        block[3] = pose.rpy
+        cfg = self.config
+        target = self.plan.steps[k].pose
+        self._swings[k] = SwingTrajectory(
+            pose, target, cfg.step_height, cfg.swing_apex, horizontal_end=cfg.swing_horizontal_end
+        )
+        self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
+        return True
+
     # ------------------------------------------------------------------ sampling
     def sample(self, t: float, out: ReferenceSample | None = None) -> ReferenceSample:
         """Fill ``out`` (or a new sample) with the reference at time ``t`` (clamped to
