@@ -44,12 +44,14 @@ from toro_gym.planning.reference import WalkingReference
 from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
 from toro_gym.terrain import TerrainConfig, add_terrain
 
-LOOP_MPC = MomentumMPCConfig(w_com=1e6, w_linmom=1e2)
+LOOP_MPC = MomentumMPCConfig(w_com=1e6, w_linmom=1e2, w_effort=1e-3)
 """The MPC weights of the closed loop. The MPC's own defaults trade 1 cm of CoM error against 1 cm
 of CoP error, which in the loop (the WBC tracks the MPC's plan, re-solved from the measured state)
 leaves a slow CoM drift: flat walk, 6 x 0.15 m at 0.7/0.3 s, mean DCM error 6.7 / 14.8 mm (x / y).
 Weighting the CoM (1 mm ~ 1) and linear momentum (0.1 kg m/s ~ 1) higher gives 0.3 / 0.2 mm
-(measured with ``eval.rollout --terrain flat --steps 6 --seconds 10``)."""
+(measured with ``eval.rollout --terrain flat --steps 6 --seconds 10``). The effort weight is 10x
+the MPC's default so that scaling it by 0.1 still changes the loop (``eval.mpc_sensitivity``: at
+1e-4 the effort term was already negligible and x0.1 changed nothing)."""
 
 
 @dataclass(frozen=True)
