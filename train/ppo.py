@@ -419,6 +419,14 @@ def find_config(model_path: Path) -> TrainConfig | None:
     return None
 
 
+def policy_env_kwargs(model_path: Path) -> dict[str, Any]:
+    """The training run's :data:`POLICY_ENV_KWARGS` for a model file (empty without a config.json:
+    the env defaults)."""
+    cfg = find_config(model_path)
+    kw = cfg.env_kwargs if cfg is not None else {}
+    return {k: kw[k] for k in POLICY_ENV_KWARGS if k in kw}
+
+
 # ---------------------------------------------------------------------------- policy
 def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     """SB3 ``policy_kwargs``: separate policy and value MLPs; orthogonal init (the action layer with
@@ -467,11 +475,6 @@ class TrainedPolicy:
         with open(stats, "rb") as f:
             obs_norm = pickle.load(f)
         return cls(PPO.load(path, device=device), obs_norm, find_config(path), path)
-
-    def env_kwargs(self) -> dict[str, Any]:
-        """The training run's :data:`POLICY_ENV_KWARGS` (empty without a config: the env defaults)."""
-        kw = self.config.env_kwargs if self.config is not None else {}
-        return {k: kw[k] for k in POLICY_ENV_KWARGS if k in kw}
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic action (the Gaussian's mean, clipped to the action space) for one observation."""
@@ -650,30 +653,37 @@ def _write_config(cfg: TrainConfig) -> None:
     atomic_write(cfg.out / CONFIG_FILE, lambda f: f.write(text.encode()))
 
 
-def _load_for_resume(cfg: TrainConfig, venv: VecEnv, tb: Path) -> tuple[PPO, VecNormalize]:
+def _resume_checkpoint(cfg: TrainConfig) -> tuple[Path, Path]:
+    """The (model, statistics) to resume from; raises RunError when there is none or ``cfg`` changes a
+    :data:`FROZEN_ON_RESUME` field of the run's config.json."""
     found = latest_checkpoint(cfg.out / "checkpoints")
     if found is None:
         raise RunError(f"--resume: no checkpoint (model and statistics) in {cfg.out / 'checkpoints'}")
-    model_path, stats_path, _ = found
-    saved = find_config(model_path)
+    saved = find_config(found[0])
     if saved is not None:
         changed = [n for n in FROZEN_ON_RESUME if getattr(saved, n) != getattr(cfg, n)]
         if changed:
             raise RunError(f"--resume: {changed} differ from the run's config.json; they cannot change")
+    return found[0], found[1]
+
+
+def _load_for_resume(cfg: TrainConfig, model_path: Path, stats_path: Path, venv: VecEnv, tb: Path) -> PPO:
     vn = VecNormalize.load(str(stats_path), venv)
     vn.training = True
     model = PPO.load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb), verbose=cfg.verbose,
                      **ppo_kwargs(cfg))
     model.set_random_seed(cfg.seed + model.num_timesteps)
     print(f"resuming {model_path} at {model.num_timesteps} steps", flush=True)
-    return model, vn
+    return model
 
 
 def train(cfg: TrainConfig) -> TrainResult:
     """Train (or resume) as ``cfg`` says; always leaves a loadable model and checkpoint behind, also
     after Ctrl-C, SIGTERM or an exception (which is re-raised after saving)."""
     ckpt_dir = cfg.out / "checkpoints"
-    if not cfg.resume and latest_checkpoint(ckpt_dir) is not None:
+    if cfg.resume:
+        resume_from = _resume_checkpoint(cfg)
+    elif latest_checkpoint(ckpt_dir) is not None:
         raise RunError(f"{cfg.out} already holds a run: pass --resume to continue it, or another --out")
     torch.set_num_threads(cfg.torch_threads)
     n = cfg.n_envs or available_cores()
@@ -684,7 +694,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     graceful = False  # until learn() returns: the workers may hold unread replies
     try:
         if cfg.resume:
-            model, vn = _load_for_resume(cfg, venv, tb)
+            model = _load_for_resume(cfg, *resume_from, venv, tb)
         else:
             set_random_seed(cfg.seed)
             vn = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,

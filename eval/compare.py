@@ -1,0 +1,332 @@
+"""Baseline (zero residual) vs a trained residual policy on the same seeds of every terrain.
+
+    python -m eval.compare --policy runs/ppo/model.zip --episodes 20 --json out/compare.json --report out/cmp
+
+Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id's default challenge
+settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
+``reset(seed=seeds_from + i)`` for both the baseline (action 0) and the policy (deterministic actions
+of the model at ``--policy``, observations normalized by the VecNormalize statistics beside it, in
+eval mode). The env arguments that define actions and observations (policy_dt, timing_range,
+weight_decades) are the training run's, read from its config.json. Episodes run in ``--workers``
+processes; the result depends only on the seeds, not on the worker count.
+
+The JSON is ``{terrain: {"baseline": {...}, "policy": {...}}}`` with ``fall_rate``, ``fall_rate_ci95``
+(Wilson), ``distance_m_mean``, ``dcm_err_mean_mm`` [x, y], ``com_err_mean_mm`` [x, y],
+``tau_max_jump_Nm_mean``, ``energy_J_mean``, ``episodes`` and, per episode, ``per_episode``; the
+resolved arguments go beside it (``<json>.config.json``). ``--report DIR`` writes ``report.md``,
+``fall_rate.png``, ``distance.png`` and a video of one policy episode on the mixed course.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the video (before mujoco loads)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from toro_gym import WALK_POLICY_DT, WALK_TERRAINS  # noqa: E402
+from toro_gym.constants import GRAVITY, TOTAL_MASS  # noqa: E402
+
+KINDS = ("baseline", "policy")
+VIDEO_TERRAIN = "mixed"
+VIDEO_FPS = 25
+VIDEO_SIZE = (480, 360)
+"""Video frame width, height, px."""
+Z95 = 1.959963984540054
+"""Two-sided 95 % standard-normal quantile."""
+
+
+def env_id(terrain: str) -> str:
+    """The registered id of a terrain (its default challenge settings included)."""
+    return f"toro_gym/Walk{terrain.capitalize()}-v0"
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> list[float]:
+    """Wilson score interval [lo, hi] of a binomial proportion ``k / n`` ([0, 1] for ``n = 0``)."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denom
+    # exact at the ends (k = 0: lo = 0; k = n: hi = 1), where rounding would land a hair inside
+    return [0.0 if k == 0 else max(0.0, centre - half), 1.0 if k == n else min(1.0, centre + half)]
+
+
+# ---------------------------------------------------------------------------- episodes (worker side)
+_POLICY = None  # the worker's TrainedPolicy, loaded on its first policy episode
+
+
+def _policy(path: str):
+    global _POLICY
+    if _POLICY is None or str(_POLICY.path) != path:
+        import torch
+
+        from train.ppo import TrainedPolicy
+
+        torch.set_num_threads(1)
+        _POLICY = TrainedPolicy.load(Path(path))
+    return _POLICY
+
+
+def run_episode(task: dict[str, Any]) -> dict[str, Any]:
+    """One episode: ``task`` has terrain, seed, kind ('baseline' or 'policy'), policy (path),
+    env_kwargs, seconds (None = the env's default) and video (a path or None). Returns its metrics."""
+    import gymnasium as gym
+
+    import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
+    from train.ppo import make_kwargs
+
+    kw = dict(task["env_kwargs"])
+    if task["seconds"] is not None:
+        kw["episode_seconds"] = task["seconds"]
+    video = task["video"]
+    # w_energy = 1: the energy reward term is then exactly -(sum |tau qdot| dt) / (m g 1 m/s)
+    if video:
+        kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1])
+    env = gym.make(env_id(task["terrain"]), record=True, w_energy=1.0, **make_kwargs(kw))
+    policy = _policy(task["policy"]) if task["kind"] == "policy" else None
+    zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    frame_every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
+    frames = []
+    obs, info = env.reset(seed=task["seed"])
+    ret, energy_J, steps = 0.0, 0.0, 0
+    done = False
+    while not done:
+        action = zero if policy is None else policy.act(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ret += reward
+        energy_J -= info["reward_energy"] * TOTAL_MASS * GRAVITY
+        steps += 1
+        done = terminated or truncated
+        if video and (steps % frame_every == 0 or done):
+            frames.append(env.render())
+    m = env.unwrapped.rollout_metrics()
+    env.close()
+    if video:
+        save_video(Path(video), frames, VIDEO_FPS)
+    return {
+        "seed": task["seed"], "fell": m["fell"], "termination_reason": info["termination_reason"],
+        "sim_seconds": m["sim_seconds"], "steps": steps, "return": ret, "distance_m": m["distance_m"],
+        "dcm_err_mean_mm": m["dcm_err_mean_mm"], "com_err_mean_mm": m["com_err_mean_mm"],
+        "tau_max_jump_Nm": m["tau_max_jump_Nm"], "energy_J": energy_J,
+    }
+
+
+def save_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    """MP4 where imageio has an ffmpeg backend, else GIF (the suffix of ``path`` is set accordingly)."""
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import imageio_ffmpeg  # noqa: F401
+
+        imageio.mimsave(path.with_suffix(".mp4"), frames, fps=fps)
+    except ImportError:
+        imageio.mimsave(path.with_suffix(".gif"), frames, duration=1000.0 / fps, loop=0)
+
+
+# ---------------------------------------------------------------------------- comparison
+def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """The per-kind JSON block from its episodes' metrics."""
+    n = len(episodes)
+    falls = sum(bool(e["fell"]) for e in episodes)
+    dist = np.array([e["distance_m"] for e in episodes])
+    return {
+        "fall_rate": falls / n,
+        "fall_rate_ci95": wilson_interval(falls, n),
+        "distance_m_mean": float(dist.mean()),
+        "distance_m_std": float(dist.std()),
+        "dcm_err_mean_mm": np.mean([e["dcm_err_mean_mm"] for e in episodes], axis=0).tolist(),
+        "com_err_mean_mm": np.mean([e["com_err_mean_mm"] for e in episodes], axis=0).tolist(),
+        "tau_max_jump_Nm_mean": float(np.mean([e["tau_max_jump_Nm"] for e in episodes])),
+        "energy_J_mean": float(np.mean([e["energy_J"] for e in episodes])),
+        "episodes": n,
+        "falls": falls,
+        "seeds": [e["seed"] for e in episodes],
+        "per_episode": episodes,
+    }
+
+
+def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[str, ...] = WALK_TERRAINS,
+            seconds: float | None = None, workers: int = 2, video: Path | None = None) -> dict[str, Any]:
+    """Run the baseline and the policy on ``episodes`` seeds per terrain; returns the JSON dict.
+    ``video``: where to write the video of the policy's first mixed-course episode (None = none)."""
+    from train.ppo import policy_env_kwargs
+
+    env_kwargs = policy_env_kwargs(policy)
+    seeds = list(range(seeds_from, seeds_from + episodes))
+    tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), env_kwargs=env_kwargs, seconds=seconds,
+                  video=None) for t in terrains for k in KINDS for s in seeds]
+    if video is not None:
+        first = next((x for x in tasks if x["terrain"] == VIDEO_TERRAIN and x["kind"] == "policy"), None)
+        if first is not None:
+            first["video"] = str(video)
+        else:  # an extra episode, not counted
+            extra = dict(terrain=VIDEO_TERRAIN, kind="policy", seed=seeds_from, video=str(video))
+            tasks.append({**tasks[0], **extra})
+    results: list[dict | None] = [None] * len(tasks)
+    n_proc = max(1, min(workers, len(tasks)))
+    if n_proc == 1:
+        results = [run_episode(t) for t in tasks]
+    else:
+        # spawn: fresh interpreters (torch and OpenMP threads do not survive a fork)
+        with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
+            order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
+            for i, res in zip(order, pool.imap(run_episode, [tasks[i] for i in order])):
+                results[i] = res
+    out: dict[str, Any] = {}
+    for t in terrains:
+        out[t] = {}
+        for k in KINDS:
+            eps = [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
+            out[t][k] = summarize(eps)
+    return out
+
+
+# ---------------------------------------------------------------------------- report
+def _fmt_pair(v: list[float]) -> str:
+    return f"{v[0]:.1f} / {v[1]:.1f}"
+
+
+def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], video: Path | None) -> Path:
+    """``report.md`` (a table per metric and terrain), ``fall_rate.png``, ``distance.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    terrains = list(result)
+    x = np.arange(len(terrains))
+    colors = {"baseline": "tab:gray", "policy": "tab:blue"}
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for j, k in enumerate(KINDS):
+        rate = np.array([result[t][k]["fall_rate"] for t in terrains])
+        ci = np.array([result[t][k]["fall_rate_ci95"] for t in terrains])
+        ax.bar(x + (j - 0.5) * 0.38, rate, 0.38, color=colors[k], label=k,
+               yerr=np.vstack([rate - ci[:, 0], ci[:, 1] - rate]), capsize=3)
+    ax.set_xticks(x, terrains)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("fall rate")
+    ax.set_title(f"fall rate, 95 % Wilson interval ({meta['episodes']} episodes per bar)")
+    ax.legend()
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(folder / "fall_rate.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for j, k in enumerate(KINDS):
+        off = (j - 0.5) * 0.38
+        mean = [result[t][k]["distance_m_mean"] for t in terrains]
+        ax.bar(x + off, mean, 0.38, color=colors[k], alpha=0.8, label=k)
+        for i, t in enumerate(terrains):
+            d = [e["distance_m"] for e in result[t][k]["per_episode"]]
+            ax.plot(np.full(len(d), x[i] + off), d, "k.", ms=4)
+    ax.set_xticks(x, terrains)
+    ax.set_ylabel("forward CoM distance [m]")
+    ax.set_title("distance walked (bars: mean, dots: episodes)")
+    ax.legend()
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(folder / "distance.png", dpi=110)
+    plt.close(fig)
+
+    lines = [
+        "# Residual policy vs baseline", "",
+        f"Policy `{meta['policy']}`; seeds {meta['seeds'][0]}..{meta['seeds'][-1]} per terrain "
+        f"({meta['episodes']} episodes); episode length "
+        f"{meta['seconds'] if meta['seconds'] is not None else 'the env default'} s; env arguments "
+        f"{json.dumps(meta['env_kwargs'])}.", "",
+        "| terrain | controller | fall rate [95 % CI] | distance m | DCM err x / y mm | CoM err x / y mm "
+        "| max torque jump N m | energy J |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for t in terrains:
+        for k in KINDS:
+            r = result[t][k]
+            lo, hi = r["fall_rate_ci95"]
+            lines.append(
+                f"| {t} | {k} | {r['fall_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {r['distance_m_mean']:.2f} "
+                f"| {_fmt_pair(r['dcm_err_mean_mm'])} | {_fmt_pair(r['com_err_mean_mm'])} "
+                f"| {r['tau_max_jump_Nm_mean']:.1f} | {r['energy_J_mean']:.0f} |"
+            )
+    lines += ["", "![fall rate](fall_rate.png)", "", "![distance](distance.png)", ""]
+    if video is not None:
+        lines += [f"Video of the policy's episode (seed {meta['seeds'][0]}) on the {VIDEO_TERRAIN} course: "
+                  f"[{video.name}]({video.name})", ""]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+# ---------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval.compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("--policy", type=Path, required=True,
+                   help="model zip of train.ppo (or rl_zoo3); its VecNormalize statistics beside it")
+    p.add_argument("--episodes", type=int, required=True, help="episodes (seeds) per terrain and controller")
+    p.add_argument("--seeds-from", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--terrains", nargs="+", default=list(WALK_TERRAINS), choices=WALK_TERRAINS,
+                   help="terrains to run (default: all)")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="simulated seconds per episode (default: the env's, 20 s)")
+    p.add_argument("--workers", type=int, default=2, help="parallel episode processes (default 2)")
+    p.add_argument("--json", type=Path, required=True, help="write the comparison here")
+    p.add_argument("--report", type=Path, default=None, help="write report.md, plots and the video here")
+    p.add_argument("--no-video", action="store_true", help="with --report: skip the video")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes {args.episodes}: must be >= 1")
+    if args.workers < 1:
+        raise SystemExit(f"--workers {args.workers}: must be >= 1")
+    if args.seconds is not None and not 0 < args.seconds <= 3600:
+        raise SystemExit(f"--seconds {args.seconds}: must be in (0, 3600]")
+    from train.ppo import find_vecnormalize, policy_env_kwargs
+
+    if not args.policy.is_file():
+        raise SystemExit(f"--policy {args.policy}: no such file")
+    if find_vecnormalize(args.policy) is None:
+        raise SystemExit(f"--policy {args.policy}: no VecNormalize statistics beside it (docs/training.md)")
+    terrains = tuple(dict.fromkeys(args.terrains))
+    video = args.report / f"{VIDEO_TERRAIN}_policy" if args.report and not args.no_video else None
+    result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers, video)
+    meta = {
+        "policy": str(args.policy), "episodes": args.episodes, "seeds_from": args.seeds_from,
+        "seeds": list(range(args.seeds_from, args.seeds_from + args.episodes)), "terrains": list(terrains),
+        "seconds": args.seconds, "workers": args.workers, "env_ids": {t: env_id(t) for t in terrains},
+        "env_kwargs": policy_env_kwargs(args.policy), "policy_dt_default": WALK_POLICY_DT,
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    Path(f"{args.json}.config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    for t, r in result.items():
+        b, p = r["baseline"], r["policy"]
+        print(f"{t:9s} fall rate baseline {b['fall_rate']:.2f}  policy {p['fall_rate']:.2f}   "
+              f"distance {b['distance_m_mean']:.2f} / {p['distance_m_mean']:.2f} m")
+    if args.report is not None:
+        found = [v for v in (video.with_suffix(".mp4"), video.with_suffix(".gif"))
+                 if v.exists()] if video else []
+        print(f"report: {write_report(result, args.report, meta, found[0] if found else None)}")
+    return 0
+
+
+if __name__ == "__main__":
+    # run through the importable module, so that the worker processes find run_episode in eval.compare
+    from eval import compare as _module
+
+    sys.exit(_module.main())

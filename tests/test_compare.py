@@ -1,0 +1,173 @@
+"""eval/compare.py: baseline vs a saved policy on the same seeds.
+
+Ground truths: the Wilson interval's defining score-test equation and textbook values; the env run
+by hand with the policy's (constant) action; a policy whose output is exactly zero must reproduce
+the baseline episode for episode; the mechanical energy summed tick by tick from the joint torques
+and velocities. Policies are built untrained (a zeroed or constant last layer) and episodes are short.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
+from eval import compare  # noqa: E402
+
+POLICY_DT = 0.01  # the policies' training env step: eval.compare must take it from config.json
+PER_KIND_KEYS = ("fall_rate", "fall_rate_ci95", "distance_m_mean", "dcm_err_mean_mm", "com_err_mean_mm",
+                 "tau_max_jump_Nm_mean", "energy_J_mean", "episodes")
+
+
+def make_policy(folder, bias=None):
+    """An untrained policy saved as train.ppo saves one: zero last layer (+ ``bias``), VecNormalize
+    statistics from a few steps (not the identity), config.json with ``policy_dt = POLICY_DT``."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    env_kwargs = {"policy_dt": POLICY_DT, "episode_seconds": 1.0}
+    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=env_kwargs, out=folder)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    venv.reset()
+    for _ in range(5):
+        venv.step(np.zeros((1, 7), np.float32))
+    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    ppo.zero_action_head(model)
+    if bias is not None:
+        with ppo.torch.no_grad():
+            model.policy.action_net.bias[:] = ppo.torch.as_tensor(bias)
+    folder.mkdir(parents=True, exist_ok=True)
+    ppo.save_policy(model, folder / "model.zip", folder / "vecnormalize.pkl")
+    (folder / "config.json").write_text(json.dumps(cfg.to_json()))
+    venv.close()
+    return folder / "model.zip"
+
+
+@pytest.fixture(scope="module")
+def zero_policy(tmp_path_factory):
+    return make_policy(tmp_path_factory.mktemp("zero"))
+
+
+BIAS = np.array([0.5, -0.5, 1.0, 0.3, -0.2, 0.8, 2.0], dtype=np.float32)  # the last is clipped to 1
+
+
+@pytest.fixture(scope="module")
+def bias_policy(tmp_path_factory):
+    return make_policy(tmp_path_factory.mktemp("bias"), BIAS)
+
+
+# ---------------------------------------------------------------------------- Wilson interval
+def test_wilson_interval_textbook_values():
+    assert compare.wilson_interval(0, 10) == pytest.approx([0.0, 0.2775], abs=1e-4)
+    assert compare.wilson_interval(5, 10) == pytest.approx([0.2366, 0.7634], abs=1e-4)
+    assert compare.wilson_interval(10, 10) == pytest.approx([0.7225, 1.0], abs=1e-4)
+    assert compare.wilson_interval(0, 0) == [0.0, 1.0]
+
+
+@given(st.integers(1, 500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+def test_wilson_bounds_solve_the_score_test_equation(kn):
+    """The bounds are the p where the score statistic |k - n p| / sqrt(n p (1 - p)) equals z."""
+    k, n = kn
+    z = compare.Z95
+    lo, hi = compare.wilson_interval(k, n)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0
+    for p in (lo, hi):
+        assert (k - n * p) ** 2 == pytest.approx(z * z * n * p * (1.0 - p), rel=1e-9, abs=1e-9 * n)
+
+
+# ---------------------------------------------------------------------------- episodes
+def task(policy, kind, seed=0, seconds=0.4, terrain="flat", env_kwargs=None):
+    kw = {"policy_dt": POLICY_DT} if env_kwargs is None else env_kwargs
+    return dict(terrain=terrain, seed=seed, kind=kind, policy=str(policy), env_kwargs=kw, seconds=seconds,
+                video=None)
+
+
+def test_policy_episode_is_the_env_run_with_the_policys_action(bias_policy):
+    """With a zero weight matrix the deterministic action is clip(bias) for every observation: the
+    episode must be the env's own rollout under that constant action, and differ from the baseline."""
+    got = compare.run_episode(task(bias_policy, "policy", seed=3))
+    env = gym.make("toro_gym/WalkFlat-v0", record=True, episode_seconds=0.4, policy_dt=POLICY_DT)
+    env.reset(seed=3)
+    action = np.clip(BIAS, -1.0, 1.0)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, info = env.step(action)
+        assert info["action_clipped"] == 0
+        steps += 1
+        done = terminated or truncated
+    want = env.unwrapped.rollout_metrics()
+    assert got["steps"] == steps == round(0.4 / POLICY_DT)  # the training run's policy_dt was used
+    for key in ("distance_m", "dcm_err_mean_mm", "com_err_mean_mm", "tau_max_jump_Nm", "fell"):
+        assert got[key] == want[key], key
+    assert info["t_ss"] == pytest.approx(env.unwrapped.base_config.gait.t_ss * (1 + 0.3 * 0.5), abs=1e-3)
+    base = compare.run_episode(task(bias_policy, "baseline", seed=3))
+    assert base["dcm_err_mean_mm"] != got["dcm_err_mean_mm"]
+
+
+def test_energy_is_the_sum_of_joint_power_magnitudes():
+    """energy_J from the env's energy reward = sum over ticks of sum_j |tau_j qdot_j| dt, computed here
+    from the controller's torques and MuJoCo's joint velocities after every tick (1-ms env steps)."""
+    got = compare.run_episode(task(None, "baseline", seconds=0.15, env_kwargs={"policy_dt": 0.001}))
+    env = gym.make("toro_gym/WalkFlat-v0", episode_seconds=0.15, policy_dt=0.001)
+    env.reset(seed=0)
+    loop = env.unwrapped.loop
+    dof = loop.bridge.joints.mj_dof[loop.torque_idx]
+    energy, done = 0.0, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(7, np.float32))
+        tau = loop.wbc.out.tau[loop.torque_idx]
+        energy += float(np.abs(tau * loop.data.qvel[dof]).sum()) * 0.001
+        done = terminated or truncated
+    assert energy > 0.1  # the robot moves: not a trivial 0 == 0
+    assert got["energy_J"] == pytest.approx(energy, rel=1e-9)
+
+
+def test_a_zero_output_policy_reproduces_the_baseline_with_any_worker_count(zero_policy):
+    two = compare.compare(zero_policy, episodes=2, seeds_from=5, terrains=("flat",), seconds=0.3, workers=2)
+    one = compare.compare(zero_policy, episodes=2, seeds_from=5, terrains=("flat",), seconds=0.3, workers=1)
+    assert two == one  # deterministic for a seed list, whatever the process layout
+    base, pol = two["flat"]["baseline"], two["flat"]["policy"]
+    assert base["seeds"] == pol["seeds"] == [5, 6]
+    for b, p in zip(base["per_episode"], pol["per_episode"]):
+        assert {k: v for k, v in b.items() if k != "return"} == {k: v for k, v in p.items() if k != "return"}
+
+
+# ---------------------------------------------------------------------------- CLI
+def test_cli_writes_the_documented_keys_and_the_report(zero_policy, tmp_path):
+    out, rep = tmp_path / "cmp.json", tmp_path / "report"
+    rc = compare.main(["--policy", str(zero_policy), "--episodes", "1", "--terrains", "flat",
+                       "--seconds", "0.3", "--json", str(out), "--report", str(rep)])
+    assert rc == 0
+    result = json.loads(out.read_text())
+    assert list(result) == ["flat"] and list(result["flat"]) == ["baseline", "policy"]
+    for kind in ("baseline", "policy"):
+        r = result["flat"][kind]
+        for key in PER_KIND_KEYS:
+            assert key in r, key
+        assert r["episodes"] == 1 and len(r["dcm_err_mean_mm"]) == 2 and len(r["com_err_mean_mm"]) == 2
+        lo, hi = r["fall_rate_ci95"]
+        assert 0.0 <= lo <= r["fall_rate"] <= hi <= 1.0
+        assert all(math.isfinite(r[k]) for k in ("distance_m_mean", "tau_max_jump_Nm_mean", "energy_J_mean"))
+    meta = json.loads((tmp_path / "cmp.json.config.json").read_text())
+    assert meta["seeds"] == [0] and meta["env_kwargs"] == {"policy_dt": POLICY_DT}
+    for name in ("report.md", "fall_rate.png", "distance.png"):
+        assert (rep / name).stat().st_size > 0, name
+    (video,) = [p for p in rep.iterdir() if p.stem == "mixed_policy"]
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(video)
+    assert len(frames) >= 5 and frames[0].shape[:2] == (compare.VIDEO_SIZE[1], compare.VIDEO_SIZE[0])
+    text = (rep / "report.md").read_text()
+    assert "| flat | baseline |" in text and video.name in text
+
+
+def test_cli_refuses_a_policy_without_statistics(zero_policy, tmp_path):
+    lone = tmp_path / "lone.zip"
+    lone.write_bytes(zero_policy.read_bytes())
+    with pytest.raises(SystemExit, match="VecNormalize"):
+        compare.main(["--policy", str(lone), "--episodes", "1", "--json", str(tmp_path / "x.json")])

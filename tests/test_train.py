@@ -1,0 +1,298 @@
+"""train/ppo.py: the CLI, the saved run (model, VecNormalize, config, TensorBoard), resume, Ctrl-C, rl_zoo3.
+
+Ground truths: the step counter and VecNormalize's observation count (one per env per step, plus the
+reset observations) across a resumed run; the files a reader finds after SIGINT; the policy's output
+for a zeroed last layer (exactly the zero residual). Training runs are tiny (1-s episodes at a 5 ms
+env step) and go through ``python -m train.ppo`` in a subprocess, as a user runs them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_ENV = {"episode_seconds": 1.0, "policy_dt": 0.005}
+TINY = ["--env-id", "toro_gym/WalkFlat-v0", "--env-kwargs", json.dumps(TINY_ENV), "--n-envs", "2",
+        "--n-steps", "512", "--batch-size", "256", "--n-epochs", "2", "--no-progress-bar"]
+
+
+def run_train(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "train.ppo", *args]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    assert res.returncode in (0, 130), res.stdout[-3000:] + res.stderr[-3000:]
+    return res
+
+
+def obs_count(stats: Path) -> float:
+    with open(stats, "rb") as f:
+        return float(pickle.load(f).obs_rms.count)
+
+
+def tb_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    tensors: set[str] = set()
+    for f in sorted(folder.glob("events.out.tfevents.*")):
+        ea = EventAccumulator(str(f))
+        ea.Reload()
+        for tag in ea.Tags()["scalars"]:
+            out.setdefault(tag, []).extend((e.step, e.value) for e in ea.Scalars(tag))
+        tensors |= set(ea.Tags()["tensors"])
+    out["_tensors"] = sorted(tensors)
+    return out
+
+
+# ---------------------------------------------------------------------------- config and CLI
+def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
+    docs = ppo.field_docs(ppo.TrainConfig)
+    names = [f.name for f in ppo.dataclasses.fields(ppo.TrainConfig)]
+    assert set(docs) == set(names)
+    help_text = " ".join(ppo.build_parser().format_help().split())
+    for name in names:
+        assert "--" + name.replace("_", "-") in help_text
+        assert docs[name][:40] in help_text, name
+    cfg = ppo.config_from_args([
+        "--net-arch", "32", "16", "--target-kl", "none", "--no-progress-bar", "--env-kwargs",
+        '{"episode_seconds": 5}', "--total-timesteps", "4096", "--activation", "relu",
+    ])
+    assert cfg.net_arch == (32, 16) and cfg.target_kl is None and cfg.progress_bar is False
+    assert cfg.env_kwargs == {"episode_seconds": 5} and cfg.total_timesteps == 4096
+    assert cfg.learning_rate == ppo.TrainConfig().learning_rate  # not given: the default
+    assert ppo.TrainConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--gamma", "1.5"], "gamma"), (["--env-id", "NoSuchEnv-v9"], "env_id"),
+    (["--activation", "gelu"], "activation"), (["--net-arch", "0"], "net_arch"),
+    (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
+])
+def test_invalid_options_name_the_field(argv, field):
+    with pytest.raises(ValueError, match=rf"TrainConfig\.{field}"):
+        ppo.config_from_args(argv)
+
+
+def test_integer_fields_reject_floats_from_json():
+    with pytest.raises(ValueError, match=r"TrainConfig\.n_steps = 1000\.0: must be an integer"):
+        ppo.TrainConfig.from_json({"n_steps": 1000.0})
+
+
+def test_rl_zoo3_hyperparameters_are_the_script_defaults():
+    """ppo.yml (rl_zoo3's format) and TrainConfig's defaults describe the same run, for every id."""
+    import toro_gym
+
+    hp = yaml.safe_load((ROOT / "train/hyperparams/ppo.yml").read_text())
+    assert set(hp) == set(toro_gym.ENV_IDS)
+    d = ppo.TrainConfig()
+    for env_id, h in hp.items():
+        assert {k: h[k] for k in ppo.ppo_kwargs(d)} == ppo.ppo_kwargs(d), env_id
+        assert h["normalize"] == dict(norm_obs=d.norm_obs, norm_reward=d.norm_reward, clip_obs=d.clip_obs)
+        assert eval(h["policy_kwargs"], {"nn": ppo.torch.nn}) == ppo.policy_kwargs(d)
+        assert h["policy"] == "MlpPolicy" and h["n_timesteps"] == d.total_timesteps
+        assert "train.ppo.ResidualInitCallback" in h["callback"]
+
+
+def test_episode_seconds_lengthen_the_time_limit():
+    kw = ppo.make_kwargs({"episode_seconds": 30.0})
+    env = gym.make("toro_gym/WalkFlat-v0", **kw)
+    assert env.spec.max_episode_steps * env.unwrapped.policy_dt == pytest.approx(30.0)
+    for seconds in (0.0123, 0.015):  # not and exactly a multiple of policy_dt
+        kw = ppo.make_kwargs({"episode_seconds": seconds, "policy_dt": 0.005})
+        env = gym.make("toro_gym/WalkFlat-v0", **kw)
+        env.reset(seed=0)
+        steps, done = 0, False
+        while not done:
+            _, _, terminated, truncated, info = env.step(np.zeros(7, np.float32))
+            steps, done = steps + 1, terminated or truncated
+        assert steps == env.spec.max_episode_steps == 3
+        assert info["sim_time_s"] >= seconds - 0.0005  # the episode ran its full length: no early cut
+    assert ppo.make_kwargs({"terrain": "grass"}) == {"terrain": "grass"}
+
+
+# ---------------------------------------------------------------------------- policy and files
+def test_zeroed_action_head_gives_exactly_the_zero_residual():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    obs = np.random.default_rng(0).normal(0.0, 3.0, (64, venv.observation_space.shape[0])).astype(np.float32)
+    mean_before, _ = model.predict(obs, deterministic=True)
+    assert np.abs(mean_before).max() > 0  # orthogonal init with gain 0.01: small, not zero
+    ppo.zero_action_head(model)
+    mean, _ = model.predict(obs, deterministic=True)
+    assert np.array_equal(mean, np.zeros_like(mean))
+    std = model.policy.log_std.exp().detach().numpy()
+    assert np.allclose(std, math.exp(cfg.log_std_init))
+    venv.close()
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    path = tmp_path / "model.zip"
+    ppo.atomic_write(path, lambda f: f.write(b"old"))
+
+    def failing(f):
+        f.write(b"partial")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        ppo.atomic_write(path, failing)
+    assert path.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]  # no temporary file left
+
+
+def test_interrupts_are_held_during_a_save_and_delivered_after():
+    reached_end = False
+    with pytest.raises(KeyboardInterrupt):
+        with ppo.deferred_interrupts():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # a handler would run here if the signal were not held
+            reached_end = True
+    assert reached_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_statistics_are_found_beside_every_kind_of_model_file(tmp_path):
+    for rel, stats in (("run/model.zip", "run/vecnormalize.pkl"),
+                       ("run/best/best_model.zip", "run/best/vecnormalize.pkl"),
+                       ("run/ckpt/ppo_2048_steps.zip", "run/ckpt/ppo_vecnormalize_2048_steps.pkl"),
+                       ("zoo/Env-v0_1/Env-v0.zip", "zoo/Env-v0_1/Env-v0/vecnormalize.pkl")):
+        model, stats = tmp_path / rel, tmp_path / stats
+        model.parent.mkdir(parents=True, exist_ok=True)
+        stats.parent.mkdir(parents=True, exist_ok=True)
+        assert ppo.find_vecnormalize(model) is None
+        stats.write_bytes(b"")
+        assert ppo.find_vecnormalize(model) == stats
+
+
+# ---------------------------------------------------------------------------- training runs
+def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    run_train(*TINY, "--total-timesteps", "2048", "--eval-freq", "1024", "--eval-episodes", "1",
+              "--checkpoint-freq", "1024", "--out", str(out), "--verbose", "0")
+    for name in ("model.zip", "vecnormalize.pkl", "config.json", "best/best_model.zip",
+                 "best/vecnormalize.pkl", "eval/evaluations.npz"):
+        assert (out / name).is_file(), name
+    found = ppo.latest_checkpoint(out / "checkpoints")
+    assert found is not None and found[2] == 2048
+    zips = {p.name for p in (out / "checkpoints").glob("*.zip")}
+    assert zips == {"ppo_1024_steps.zip", "ppo_2048_steps.zip"}
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["n_envs"] == 2 and cfg["env_kwargs"] == TINY_ENV and cfg["total_timesteps"] == 2048
+
+    policy = ppo.TrainedPolicy.load(out / "model.zip")
+    assert policy.model.num_timesteps == 2048
+    assert policy.model.policy.mlp_extractor.policy_net[0].out_features == 64
+    assert ppo.policy_env_kwargs(out / "model.zip") == {"policy_dt": 0.005}
+    # 2 reset observations, then 2 per step: VecNormalize saw every observation of the run
+    count = obs_count(out / "vecnormalize.pkl")
+    assert count == pytest.approx(2 + 2048, abs=1e-3)
+    # the policy normalizes as SB3's own VecNormalize wrapper (eval mode) does with the saved statistics
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize.load(str(out / "vecnormalize.pkl"),
+                             DummyVecEnv([ppo.EnvFactory("toro_gym/WalkFlat-v0", TINY_ENV, False)]))
+    venv.training = False
+    venv.seed(0)
+    obs_norm = venv.reset()
+    want, _ = policy.model.predict(obs_norm, deterministic=True)
+    action = policy.act(venv.get_original_obs()[0])
+    assert np.abs(want).max() > 1e-4  # trained: not the zero residual any more
+    assert np.array_equal(action, want[0]) and np.all(np.abs(action) <= 1.0)
+    assert obs_count(out / "vecnormalize.pkl") == count  # acting does not update the statistics
+    venv.close()
+
+    tb = tb_scalars(out / "tb" / "PPO_1")
+    for tag in ("walk/fall_rate", "walk/distance_m", "walk/dcm_err_mm", "walk/residual_abs_mean",
+                "walk/residual_abs/t_ss", "walk/residual_abs/w_effort", "walk/reward/dcm", "walk/t_ss",
+                "eval/fall_rate", "eval/mean_reward", "rollout/ep_rew_mean"):
+        assert tag in tb, tag
+    assert [s for s, _ in tb["walk/fall_rate"]] == [1024, 2048]
+    assert all(0.0 <= v <= 1.0 for _, v in tb["walk/fall_rate"])
+    assert "custom_scalars__config__" in tb["_tensors"]
+
+    # without --resume the run is not overwritten; a resumed run keeps its network
+    with pytest.raises(ppo.RunError, match="--resume"):
+        ppo.train(ppo.config_from_args([*TINY, "--out", str(out)]))
+    with pytest.raises(ppo.RunError, match="net_arch"):
+        ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--net-arch", "8"]))
+
+    # resume: the saved config, a new total; in-process envs this time (the layout of the envs may change)
+    run_train("--out", str(out), "--resume", "--total-timesteps", "3072", "--vec-env", "dummy",
+              "--eval-freq", "0", "--verbose", "0")
+    resumed = ppo.TrainedPolicy.load(out / "model.zip")
+    assert resumed.model.num_timesteps == 3072
+    assert ppo.latest_checkpoint(out / "checkpoints")[2] == 3072
+    assert obs_count(out / "vecnormalize.pkl") == pytest.approx(count + 2 + 1024, abs=1e-3)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["total_timesteps"] == 3072 and cfg["vec_env"] == "dummy" and cfg["n_steps"] == 512
+    tb = tb_scalars(out / "tb" / "PPO_1")  # the same TensorBoard run goes on
+    assert [s for s, _ in tb["walk/fall_rate"]] == [1024, 2048, 3072]
+
+
+def test_sigint_during_training_leaves_a_loadable_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "train.ppo", *TINY, "--total-timesteps", "1000000", "--eval-freq", "0",
+           "--checkpoint-freq", "512", "--n-steps", "256", "--out", str(out), "--verbose", "0"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while ppo.latest_checkpoint(out / "checkpoints") is None:  # training has started
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() < deadline, "no checkpoint within 240 s"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        log, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == ppo.EXIT_INTERRUPTED, log[-3000:]
+    assert "interrupted at" in log
+    model_path, stats_path, steps = ppo.latest_checkpoint(out / "checkpoints")
+    assert steps >= 512
+    policy = ppo.TrainedPolicy.load(model_path)
+    assert policy.model.num_timesteps == steps
+    assert ppo.TrainedPolicy.load(out / "model.zip").model.num_timesteps == steps
+    assert obs_count(stats_path) >= 2 + steps
+    env = gym.make("toro_gym/WalkFlat-v0", **TINY_ENV)
+    obs, _ = env.reset(seed=1)
+    assert np.all(np.isfinite(policy.act(obs)))
+    assert not [p for p in out.rglob("*.tmp")]  # no half-written file
+
+
+def test_rl_zoo3_trains_with_the_hyperparameter_file(tmp_path):
+    pytest.importorskip(
+        "rl_zoo3.train",
+        reason="rl_zoo3 not installed (pip install --no-deps rl_zoo3==2.9.2 sb3_contrib==2.9.2 "
+               "sb3-team-hf-integration==3.2 && pip install 'huggingface_hub>=2,<3' wasabi 'optuna>=3'; "
+               "a plain 'pip install rl_zoo3' pulls moviepy and an older pillow)",
+    )
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "toro_gym/WalkFlat-v0",
+           "--gym-packages", "toro_gym", "-conf", "train/hyperparams/ppo.yml", "-n", "256",
+           "-f", str(tmp_path),
+           "--env-kwargs", "episode_seconds:1.0", "policy_dt:0.005", "--eval-freq", "-1", "--seed", "0",
+           "-params", "n_steps:128", "batch_size:64", "n_epochs:1", "learning_rate:1e-12"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "walk/" in res.stdout  # WalkMetricsCallback logged
+    (model_path,) = (tmp_path / "ppo").glob("*/toro_gym-WalkFlat-v0.zip")
+    policy = ppo.TrainedPolicy.load(model_path)  # eval.compare's loader finds rl_zoo3's statistics
+    assert policy.model.num_timesteps >= 256
+    head = policy.model.policy.action_net
+    # ResidualInitCallback zeroed the last layer; a learning rate of 1e-12 leaves it at 0 (else ~1e-2)
+    assert float(head.weight.detach().abs().max()) < 1e-9 and float(head.bias.detach().abs().max()) < 1e-9
