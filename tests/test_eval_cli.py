@@ -1,0 +1,54 @@
+"""The evaluation CLIs: documented JSON keys, clear errors for bad arguments."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from eval import rollout
+from toro_gym.scenarios import GAITS, default_config
+
+ROLLOUT_KEYS = {
+    "terrain", "seed", "sim_seconds", "fell", "fall_time_s", "distance_m", "mean_speed_mps", "steps_taken",
+    "dcm_err_mean_mm", "dcm_err_max_mm", "com_err_mean_mm", "com_err_max_mm", "touchdown_err_max_cm",
+    "tau_max_jump_Nm", "stance_foot_angvel_rms", "stance_foot_vel_rms", "qp_nonoptimal",
+    "torque_clipped_ticks", "controller_us_median", "controller_us_p99", "rtf",
+}
+
+
+def test_rollout_writes_the_documented_keys(tmp_path):
+    out = tmp_path / "r.json"
+    assert rollout.main(["--terrain", "flat", "--stand", "--seconds", "0.3", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert ROLLOUT_KEYS <= set(data)
+    assert data["terrain"] == "flat" and not data["fell"]
+    assert len(data["dcm_err_mean_mm"]) == 2
+
+
+def test_rollout_config_follows_the_terrain_experiment_and_overrides():
+    args = rollout.build_parser().parse_args(["--terrain", "mattress", "--seconds", "30", "--t-ss", "1.0"])
+    cfg = rollout.config_from_args(args)
+    assert cfg.gait.t_ss == 1.0
+    assert cfg.gait.step_length == GAITS["mattress"]["step_length"]
+    assert cfg.gait.step_height == GAITS["mattress"]["step_height"]
+    args = rollout.build_parser().parse_args(["--no-mpc", "--no-stabilization", "--push", "1,150,0,0.1"])
+    cfg = rollout.config_from_args(args)
+    assert cfg.mpc is None and not cfg.wbc.stabilization and cfg.pushes[0].force == (150.0, 0.0)
+
+
+def test_rollout_bad_values_exit_with_the_field_named(capsys):
+    with pytest.raises(SystemExit, match=r"GaitConfig.t_ss"):
+        rollout.main(["--t-ss", "-1", "--seconds", "1"])
+    with pytest.raises(SystemExit, match=r"t,Fx,Fy,duration"):
+        rollout.main(["--push", "1,2", "--seconds", "1"])
+    with pytest.raises(SystemExit):
+        rollout.main(["--terrain", "moon"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_default_config_validates_terrain_and_seconds():
+    with pytest.raises(ValueError, match="default_config.terrain"):
+        default_config("moon", 10.0)
+    with pytest.raises(ValueError, match="default_config.seconds"):
+        default_config("flat", -1.0)
