@@ -114,7 +114,9 @@ def fall_rate_figures(episodes: int, seconds: float = 20.0, challenge: bool | di
     return out
 
 
-def render_frames(out_dir: Path, seconds: float = 8.0, terrains: tuple[str, ...] | None = None) -> list[Path]:
+def render_frames(
+    out_dir: Path, seconds: float = 10.0, terrains: tuple[str, ...] | None = None
+) -> list[Path]:
     """One offscreen frame per terrain after ``seconds`` of zero-action walking (``MUJOCO_GL=egl``):
     ``out_dir/env_<terrain>.png``."""
     import imageio.v2 as imageio

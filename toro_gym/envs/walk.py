@@ -147,8 +147,8 @@ class ChallengeConfig:
     def default(cls) -> ChallengeConfig:
         """The calibrated challenge of ``WalkMixed-v0`` (zero-action fall rate in docs/env.md)."""
         return cls(
-            push_force=250.0, push_duration=0.2, push_interval=3.0, push_start=1.0,
-            terrain_scale=0.3, mass_scale=0.1, friction_scale=0.3, sensor_noise=1.0,
+            push_force=80.0, push_duration=0.2, push_interval=3.0, push_start=1.0,
+            terrain_scale=0.2, mass_scale=0.1, friction_scale=0.2, sensor_noise=1.0,
         )
 
     @classmethod
@@ -667,7 +667,7 @@ class WalkEnv(gym.Env):
             self._camera = cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
             cam.trackbodyid = self.loop.pelvis_id
-            cam.distance, cam.elevation, cam.azimuth = 3.2, -15.0, 120.0
+            cam.distance, cam.elevation, cam.azimuth = 3.2, -20.0, 120.0
         self._renderer.update_scene(self.loop.data, self._camera)
         return self._renderer.render().copy()
 
