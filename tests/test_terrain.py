@@ -307,12 +307,16 @@ def _tile_spring_force(model, data, info) -> float:
     return total
 
 
-@pytest.mark.parametrize("x, y", [(2.0, 0.0), (1.513, 0.021), (2.537, -0.3)])
-def test_mattress_one_foot_sink_in_band_and_carried_by_the_foam(x, y):
+@pytest.mark.parametrize("x, y, in_band", [(2.0, 0.0, True), (1.513, 0.021, True), (2.537, -0.113, True),
+                                           (2.3, 0.37, False)])
+def test_mattress_one_foot_sink_in_band_and_carried_by_the_foam(x, y, in_band):
     cfg = TerrainConfig.default("mattress")
     model, data, info = settle_stand_in(cfg, 0, x, y, seconds=2.5)
     sink = cfg.mattress_thickness - (data.qpos[2] - 0.025)
-    assert 0.02 <= sink <= 0.06  # the documented band (docs/terrain.md)
+    if in_band:  # the sole within |y| <= mattress_fine_half_width: the documented band (docs/terrain.md)
+        assert 0.02 <= sink <= 0.06
+    else:  # coarse outer tiles: stiffer under a sole, still compliant
+        assert 0.005 <= sink < 0.06
     assert _tile_spring_force(model, data, info) == pytest.approx(WEIGHT, rel=0.01)
     floor = model.geom(f"{PREFIX}plane").id
     assert all(floor not in (c.geom[0], c.geom[1]) for c in data.contact[: data.ncon])

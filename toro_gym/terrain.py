@@ -98,6 +98,7 @@ _RANGES = {  # field: (lo, hi, unit)
     "mattress_stiffness": (1e4, 1e8, "N/m^3"),
     "mattress_damping": (0.0, 1e7, "N s/m^3"),
     "mattress_tile_pitch": (0.03, 0.2, "m"),
+    "mattress_fine_half_width": (0.05, 1.0, "m"),
     "mattress_friction": (0.05, 2.0, ""),
     "mixed_patch_min": (0.5, 5.0, "m"),
     "mixed_patch_max": (0.5, 5.0, "m"),
@@ -144,6 +145,7 @@ class TerrainConfig:
     mattress_stiffness: float = 4.5e5
     mattress_damping: float = 1.2e4
     mattress_tile_pitch: float = 0.05
+    mattress_fine_half_width: float = 0.25
     mattress_friction: float = 0.8
     # mixed course: patch lengths drawn uniformly in [min, max]
     mixed_patch_min: float = 1.0
@@ -305,30 +307,39 @@ class _Builder:
         self.patches.append(Patch(kind, x_min, x_max, friction))
 
     def mattress(self, x_min: float, x_max: float, tag: str) -> None:
-        """Foam tiles over [x_min, x_max] x |y| <= width / 2 on a grid of about ``mattress_tile_pitch``: each
-        a flat-topped box on a vertical slide joint whose spring and damper are the foam's stiffness and
-        damping per unit area times the tile's area (a discretized Winkler foundation)."""
+        """Foam tiles over [x_min, x_max] x |y| <= width / 2: each a flat-topped box on a vertical slide
+        joint whose spring and damper are the foam's stiffness and damping per unit area times the tile's
+        area (a discretized Winkler foundation). Tiles are ``mattress_tile_pitch`` squares within
+        |y| <= ``mattress_fine_half_width`` (where the feet walk) and squares as wide as the rest of the
+        mattress outside it (idle tiles cost about 0.25 µs per mj_step each)."""
         cfg, spec = self.cfg, self.spec
-        thick, width = cfg.mattress_thickness, cfg.mattress_width
-        nx = max(1, round((x_max - x_min) / cfg.mattress_tile_pitch))
-        ny = max(1, round(width / cfg.mattress_tile_pitch))
-        px, py = (x_max - x_min) / nx, width / ny
-        area = px * py
-        k = cfg.mattress_stiffness * area
-        c = cfg.mattress_damping * area
-        mass = cfg.mattress_density * area * thick
+        thick, half_w = cfg.mattress_thickness, cfg.mattress_width / 2
+        fine = min(cfg.mattress_fine_half_width, half_w)
+        n_fine = max(1, round(2 * fine / cfg.mattress_tile_pitch))
+        edges = [-fine + 2 * fine * j / n_fine for j in range(n_fine + 1)]
+        columns = [(edges[j], edges[j + 1]) for j in range(n_fine)]
+        if half_w - fine > 1e-9:
+            columns = [(-half_w, -fine), *columns, (fine, half_w)]
         dt = spec.option.timestep
-        armature = max(0.0, k * (dt / _TILE_OMEGA_DT) ** 2 - mass, dt * c / _TILE_DAMPING_STEP - mass)
         gravity = -float(spec.option.gravity[2])
-        half = [(px - _TILE_GAP) / 2, (py - _TILE_GAP) / 2, thick / 2]
-        inertia = [mass / 3 * (half[1] ** 2 + half[2] ** 2), mass / 3 * (half[0] ** 2 + half[2] ** 2),
-                   mass / 3 * (half[0] ** 2 + half[1] ** 2)]
-        for ix in range(nx):
-            for iy in range(ny):
+        for iy, (y0, y1) in enumerate(columns):
+            py = y1 - y0
+            nx = max(1, round((x_max - x_min) / (py if py > 1.5 * cfg.mattress_tile_pitch else
+                                                 cfg.mattress_tile_pitch)))
+            px = (x_max - x_min) / nx
+            area = px * py
+            k = cfg.mattress_stiffness * area
+            c = cfg.mattress_damping * area
+            mass = cfg.mattress_density * area * thick
+            armature = max(0.0, k * (dt / _TILE_OMEGA_DT) ** 2 - mass, dt * c / _TILE_DAMPING_STEP - mass)
+            half = [(px - _TILE_GAP) / 2, (py - _TILE_GAP) / 2, thick / 2]
+            inertia = [mass / 3 * (half[1] ** 2 + half[2] ** 2), mass / 3 * (half[0] ** 2 + half[2] ** 2),
+                       mass / 3 * (half[0] ** 2 + half[1] ** 2)]
+            for ix in range(nx):
                 name = self._name(f"{tag}_{ix}_{iy}")
                 # explicit inertia: robot MJCFs may compile with inertiafromgeom="false"
                 body = spec.worldbody.add_body(
-                    name=name, pos=[x_min + (ix + 0.5) * px, -width / 2 + (iy + 0.5) * py, thick / 2],
+                    name=name, pos=[x_min + (ix + 0.5) * px, (y0 + y1) / 2, thick / 2],
                     mass=mass, inertia=inertia, explicitinertial=True)
                 j = body.add_joint(
                     name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], stiffness=k, damping=c,
@@ -337,14 +348,14 @@ class _Builder:
                     name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=half,
                     rgba=[0.2, 0.35, 0.75, 1] if (ix + iy) % 2 else [0.25, 0.4, 0.8, 1])
                 _geom_contact(g, cfg.mattress_friction, cfg.condim)
-                # Near-rigid tile/foot contact: the compliance is the tile's spring. MuJoCo scales contact
-                # stiffness by the light tile's mass, so default solref/solimp would let the foot sink
-                # through.
+                # Near-rigid, overdamped tile/sole contact: the compliance is the tile's spring. MuJoCo
+                # scales contact stiffness by the light tile's mass, so default solref/solimp would let the
+                # sole sink through; with dampratio 1 the sole chatters on the tiles at 1/(2 dt).
                 g.solref = [2.0 * dt, 2.0]
                 g.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]
                 self.joints.append(j.name)
                 self.geoms.append(g.name)
-        box = (x_min, x_max, -width / 2, width / 2, thick)
+        box = (x_min, x_max, -half_w, half_w, thick)
         self.mattresses.append(box)
         self.surfaces.append(_Surface(*box[:4], z=thick))
 
