@@ -198,6 +198,12 @@ def _fmt_pair(v: list[float]) -> str:
     return f"{v[0]:.1f} / {v[1]:.1f}"
 
 
+def _same_episodes(episodes: list[dict[str, Any]]) -> bool:
+    """True when the episodes differ in nothing but their seed."""
+    strip = [{k: v for k, v in e.items() if k != "seed"} for e in episodes]
+    return all(e == strip[0] for e in strip)
+
+
 def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], video: Path | None) -> Path:
     """``report.md`` (a table per metric and terrain), ``fall_rate.png``, ``distance.png``."""
     import matplotlib
@@ -261,6 +267,11 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
                 f"| {_fmt_pair(r['dcm_err_mean_mm'])} | {_fmt_pair(r['com_err_mean_mm'])} "
                 f"| {r['tau_max_jump_Nm_mean']:.1f} | {r['energy_J_mean']:.0f} |"
             )
+    repeated = [t for t in terrains if meta["episodes"] > 1 and all(
+        _same_episodes(result[t][k]["per_episode"]) for k in KINDS)]
+    if repeated:
+        lines += ["", f"On {', '.join(repeated)} every seed gave the same episode (no randomization on that "
+                  "id): its fall rate is one outcome repeated, not a sample of independent episodes."]
     lines += ["", "![fall rate](fall_rate.png)", "", "![distance](distance.png)", ""]
     if video is not None:
         lines += [f"Video of the policy's episode (seed {meta['seeds'][0]}) on the {VIDEO_TERRAIN} course: "

@@ -154,6 +154,9 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
         ppo.atomic_write(path, failing)
     assert path.read_bytes() == b"old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]  # no temporary file left
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() would have made it, not mkstemp's 0600
 
 
 def test_interrupts_are_held_during_a_save_and_delivered_after():

@@ -127,7 +127,7 @@ class TrainConfig:
     progress_bar: bool = True
     """Show SB3's progress bar (tqdm + rich)."""
     device: str = "cpu"
-    """Torch device: 'cpu', 'cuda' or 'auto' (the 2 x 64 network is fastest on the CPU)."""
+    """Torch device: 'cpu', 'cuda' or 'auto' (SB3 advises the CPU for MLP policies)."""
     torch_threads: int = 1
     """Torch CPU threads of the learner process (the env workers use the other cores)."""
     verbose: int = 1
@@ -326,6 +326,10 @@ def available_cores() -> int:
 
 
 # ---------------------------------------------------------------------------- atomic files
+_UMASK = os.umask(0)  # the process umask: reading it means setting it, so set it back at once
+os.umask(_UMASK)
+
+
 def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
     """Write ``path`` through a temporary file in the same folder, then ``os.replace``: a reader (or a
     crash) sees the old file or the new one, never a partial one."""
@@ -336,6 +340,7 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> None:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600 files: give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
