@@ -22,6 +22,8 @@ import numpy as np
 import toro_gym  # noqa: F401  (registers the ids)
 
 ENV_ID = "toro_gym/WalkFlat-v0"
+FRAME_SECONDS = {"mattress": 26.0}
+"""When the frame of a terrain is taken, s (the mattress experiment reaches its mattress after ~21 s)."""
 
 
 def _run(env: gym.Env, seconds: float, seed: int = 0) -> dict[str, float]:
@@ -90,44 +92,43 @@ def _zero_action_episode(task: tuple[str, dict, int]) -> tuple[bool, float, str]
             return bool(term), float(info["sim_time_s"]), info["termination_reason"]
 
 
-def fall_rate_figures(episodes: int, seconds: float = 20.0, challenge: bool | dict = True,
-                      workers: int | None = None) -> dict[str, float]:
+def fall_rate_figures(
+    episodes: int, challenge: bool | dict = True, workers: int | None = None
+) -> dict[str, float]:
     """Zero-action (baseline controller) fall rate with the challenge on, per terrain, over
-    ``episodes`` seeds (0, 1, ...), one process per core; ``WalkMixed-v0`` is the mixed entry."""
+    ``episodes`` seeds (0, 1, ...), one process per core. Each terrain runs its own id
+    (``WalkMixed-v0`` for mixed: its default challenge; ``WalkMattress-v0``: 40 s episodes)."""
     import multiprocessing as mp
 
-    tasks = [
-        ("toro_gym/Walk-v0", dict(terrain=t, challenge=challenge, episode_seconds=seconds), seed)
-        for t in toro_gym.WALK_TERRAINS
-        for seed in range(episodes)
-    ]
+    ids = {t: f"toro_gym/Walk{t.capitalize()}-v0" for t in toro_gym.WALK_TERRAINS}
+    tasks = [(ids[t], dict(challenge=challenge), seed) for t in ids for seed in range(episodes)]
     with mp.get_context("forkserver").Pool(workers or os.cpu_count()) as pool:
         results = pool.map(_zero_action_episode, tasks, chunksize=1)
     out = {}
-    for i, t in enumerate(toro_gym.WALK_TERRAINS):
+    for i, t in enumerate(ids):
         res = results[i * episodes : (i + 1) * episodes]
         out[f"fall_rate_{t}"] = sum(r[0] for r in res) / episodes
         falls = [r[1] for r in res if r[0]]
         out[f"fall_time_mean_s_{t}"] = float(np.mean(falls)) if falls else float("nan")
     out["fall_episodes_per_terrain"] = float(episodes)
-    out["fall_episode_seconds"] = seconds
     return out
 
 
 def render_frames(
     out_dir: Path, seconds: float = 10.0, terrains: tuple[str, ...] | None = None
 ) -> list[Path]:
-    """One offscreen frame per terrain after ``seconds`` of zero-action walking (``MUJOCO_GL=egl``):
-    ``out_dir/env_<terrain>.png``."""
+    """One offscreen frame per terrain after ``seconds`` (``FRAME_SECONDS`` where given) of zero-action
+    walking (``MUJOCO_GL=egl``): ``out_dir/env_<terrain>.png``."""
     import imageio.v2 as imageio
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for t in terrains or toro_gym.WALK_TERRAINS:
-        env = gym.make("toro_gym/Walk-v0", terrain=t, episode_seconds=seconds + 2.0, render_mode="rgb_array")
+        s = FRAME_SECONDS.get(t, seconds)
+        env = gym.make("toro_gym/Walk-v0", terrain=t, episode_seconds=s + 2.0, render_mode="rgb_array")
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, np.float32)
-        for _ in range(round(seconds / env.unwrapped.policy_dt)):
+        for _ in range(round(s / env.unwrapped.policy_dt)):
             _, _, term, _, _ = env.step(zero)
             if term:
                 break

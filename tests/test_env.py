@@ -51,8 +51,10 @@ def test_every_id_is_registered_lazily_with_a_time_limit():
     for env_id in IDS:
         spec = gym.spec(env_id)
         assert spec.entry_point == "toro_gym.envs.walk:WalkEnv"
-        assert spec.max_episode_steps == round(toro_gym.WALK_EPISODE_SECONDS / toro_gym.WALK_POLICY_DT)
-    assert gym.spec("toro_gym/WalkMattress-v0").kwargs == {"terrain": "mattress"}
+        seconds = spec.kwargs.get("episode_seconds", toro_gym.WALK_EPISODE_SECONDS)
+        assert spec.max_episode_steps == round(seconds / toro_gym.WALK_POLICY_DT)
+    assert gym.spec("toro_gym/WalkMattress-v0").kwargs == {"terrain": "mattress", "episode_seconds": 40.0}
+    assert gym.spec("toro_gym/WalkFlat-v0").max_episode_steps == 1000
     assert gym.spec("toro_gym/WalkMixed-v0").kwargs == {"terrain": "mixed", "challenge": True}
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # re-registering would warn "Overriding environment"

@@ -27,8 +27,8 @@ WALK_EPISODE_SECONDS = 20.0
 WALK_POLICY_DT = 0.02
 """Default env step, s: the momentum MPC's interval, so every action lands on an MPC solve."""
 WALK_MAX_EPISODE_STEPS = round(WALK_EPISODE_SECONDS / WALK_POLICY_DT)
-"""``TimeLimit`` of every id (1000 steps = 20 s at 20 ms); pass ``max_episode_steps`` to
-``gym.make`` together with a different ``episode_seconds`` or ``policy_dt``."""
+"""``TimeLimit`` of the ids (1000 steps = 20 s at 20 ms; ``WalkMattress-v0``: 2000); pass
+``max_episode_steps`` to ``gym.make`` together with a different ``episode_seconds`` or ``policy_dt``."""
 
 WALK_TERRAINS = ("flat", "rough", "gravel", "grass", "mattress", "mixed")
 """The ``terrain`` values of ``toro_gym/Walk-v0`` (``toro_gym.terrain.TERRAINS``)."""
@@ -37,18 +37,22 @@ ENV_IDS: dict[str, dict] = {
     "toro_gym/Walk-v0": {},
     **{f"toro_gym/Walk{t.capitalize()}-v0": {"terrain": t} for t in WALK_TERRAINS},
 }
-"""Every registered id and its kwargs; ``WalkMixed-v0`` also turns the challenge on."""
+"""Every registered id and its kwargs; ``WalkMixed-v0`` also turns the challenge on, and
+``WalkMattress-v0`` lasts 40 s: at the mattress experiment's 0.05 m/s the robot reaches the
+mattress (1 m ahead) after about 21 s."""
 ENV_IDS["toro_gym/WalkMixed-v0"] = {"terrain": "mixed", "challenge": True}
+ENV_IDS["toro_gym/WalkMattress-v0"] = {"terrain": "mattress", "episode_seconds": 40.0}
 
 
 def _register_envs() -> None:
     """Register every id once (lazy string entry point; importing toro_gym again is a no-op)."""
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
+            seconds = kwargs.get("episode_seconds", WALK_EPISODE_SECONDS)
             register(
                 id=env_id,
                 entry_point="toro_gym.envs.walk:WalkEnv",
-                max_episode_steps=WALK_MAX_EPISODE_STEPS,
+                max_episode_steps=round(seconds / WALK_POLICY_DT),
                 kwargs=dict(kwargs),
             )
 
