@@ -1,11 +1,16 @@
-"""The main job: the model-based walking controller on every terrain, with a report.
+"""The main job: the model-based walking controller on every terrain, then the shipped residual
+policy against it, with reports.
 
     python -m eval.demo [--out out/demo] [--seconds 12] [--terrains flat rough ...]
+                        [--policy assets/policies/ppo_mixed/model.zip] [--episodes 2] [--no-policy]
 
-For each terrain it runs the paper's experiment (:mod:`toro_gym.scenarios`, the baseline
-controller, seed 0), writes the rollout metrics (``<terrain>.json``), a rendered frame
-(``<terrain>.png``, offscreen with ``MUJOCO_GL=egl``), the tracking plot
-(``<terrain>_tracking.png``) and a summary table (``report.md``).
+1. For each terrain, the paper's experiment (:mod:`toro_gym.scenarios`, the baseline controller,
+   seed 0): the rollout metrics (``<terrain>.json``), a rendered frame (``<terrain>.png``,
+   offscreen with ``MUJOCO_GL=egl``), the tracking plot (``<terrain>_tracking.png``) and a summary
+   table (``report.md``).
+2. ``eval.compare`` of the shipped policy against the baseline on ``--episodes`` held-out seeds
+   (from 10000) of 10 s per terrain (``compare/report.md``, plots, a video of the policy on the
+   mixed course, ``compare/compare.json``).
 """
 
 from __future__ import annotations
@@ -17,11 +22,14 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from toro_gym.terrain import TERRAINS  # noqa: E402
-
 from eval.figures import plot_tracking  # noqa: E402
+from toro_gym import ASSETS_DIR  # noqa: E402
 from toro_gym.scenarios import default_config  # noqa: E402
 from toro_gym.sim import run_closed_loop  # noqa: E402
+from toro_gym.terrain import TERRAINS  # noqa: E402
+
+SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed" / "model.zip"
+"""The residual PPO policy shipped with the package (assets/policies/ppo_mixed/)."""
 
 COLUMNS = (
     ("fell", "fell"),
@@ -70,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.add_argument("--seconds", type=float, default=12.0)
     p.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
+    p.add_argument("--policy", type=Path, default=SHIPPED_POLICY, help="policy model.zip to compare")
+    p.add_argument("--episodes", type=int, default=2, help="compare: episodes per terrain and controller")
+    p.add_argument("--no-policy", action="store_true", help="skip the policy comparison")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     import imageio.v2 as imageio
@@ -98,6 +109,15 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", "Frames: `<terrain>.png`; tracking plots: `<terrain>_tracking.png`."]
     (args.out / "report.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out / 'report.md'}")
+    if not args.no_policy:
+        from eval import compare
+
+        cmp_dir = args.out / "compare"
+        compare.main([
+            "--policy", str(args.policy), "--episodes", str(args.episodes), "--seeds-from", "10000",
+            "--seconds", "10", "--terrains", *args.terrains, "--json", str(cmp_dir / "compare.json"),
+            "--report", str(cmp_dir),
+        ])
     return 0
 
 
