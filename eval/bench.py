@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from toro_gym.terrain import TerrainConfig
 
 from toro_gym.planning.footsteps import GaitConfig
 from toro_gym.sim import ClosedLoop, SimConfig
+from toro_gym.terrain import TerrainConfig
 
 
 def _median_us(fn, n: int) -> tuple[float, float]:

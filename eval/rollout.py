@@ -14,10 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-from toro_gym.terrain import TERRAINS
-
 from toro_gym.scenarios import default_config
 from toro_gym.sim import Push, SimConfig, run_closed_loop
+from toro_gym.terrain import TERRAINS
 
 
 def build_parser() -> argparse.ArgumentParser:
