@@ -142,8 +142,8 @@ class TerrainConfig:
     mattress_width: float = 1.0
     mattress_thickness: float = 0.08
     mattress_density: float = 20.0
-    mattress_stiffness: float = 4.5e5
-    mattress_damping: float = 1.2e4
+    mattress_stiffness: float = 5.5e5
+    mattress_damping: float = 5.0e4
     mattress_tile_pitch: float = 0.05
     mattress_fine_half_width: float = 0.25
     mattress_friction: float = 0.8
