@@ -14,9 +14,11 @@ Layout of the heightfield terrains (rough, gravel, grass) and of the mixed cours
 
 ``flat`` is a plane at z = 0; ``mattress`` is the plane at z = 0 with the mattress on it.
 
-The mattress is a grid of rigid foam tiles, each on a vertical slide joint with a spring and a damper
-sized from the foam's stiffness and damping per unit area (a Winkler foundation). docs/terrain.md gives
-the measurements behind that choice (against direct soft contacts and flex).
+The mattress is a grid of rigid, flat-topped foam tiles, each on a vertical slide joint with a spring
+and a damper sized from the foam's stiffness and damping per unit area (a Winkler foundation).
+docs/terrain.md gives the measurements behind that choice (against direct soft contacts, flex and
+sphere-topped tiles) and its limits (a tilt dead band below ~10-25 % of the tipping moment, a sink
+that varies by 1.6x with the sole's position over the grid).
 
 Contact conventions: terrain geoms use contype=0, conaffinity=1 (they collide with the robot's
 contype=1 geoms and never with each other) and priority=1, so the contact takes its friction, condim,
