@@ -123,16 +123,12 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def save_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
-    """MP4 where imageio has an ffmpeg backend, else GIF (the suffix of ``path`` is set accordingly)."""
+    """MP4 (imageio-ffmpeg, a dependency) at ``path`` with the suffix ``.mp4``."""
     import imageio.v2 as imageio
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        import imageio_ffmpeg  # noqa: F401
-
-        imageio.mimsave(path.with_suffix(".mp4"), frames, fps=fps)
-    except ImportError:
-        imageio.mimsave(path.with_suffix(".gif"), frames, duration=1000.0 / fps, loop=0)
+    # 480 x 360 is a multiple of 8 but not of 16: keep the size instead of letting ffmpeg pad it
+    imageio.mimsave(path.with_suffix(".mp4"), frames, fps=fps, macro_block_size=8)
 
 
 # ---------------------------------------------------------------------------- comparison
@@ -330,8 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{t:9s} fall rate baseline {b['fall_rate']:.2f}  policy {p['fall_rate']:.2f}   "
               f"distance {b['distance_m_mean']:.2f} / {p['distance_m_mean']:.2f} m")
     if args.report is not None:
-        found = [v for v in (video.with_suffix(".mp4"), video.with_suffix(".gif"))
-                 if v.exists()] if video else []
+        found = [v for v in (video.with_suffix(".mp4"),) if v.exists()] if video else []
         print(f"report: {write_report(result, args.report, meta, found[0] if found else None)}")
     return 0
 
