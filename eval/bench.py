@@ -4,7 +4,8 @@
 
 Sections: MuJoCo stepping per terrain, the closed-loop controller tick (everything except
 ``mj_step``), its parts (dynamics, QP), the walking reference, the contact-QP backends, the
-momentum MPC and Kalman filter, and the closed loop's real-time factor on one core. Performance is
+momentum MPC and Kalman filter, the closed loop's real-time factor on one core, and the env's
+throughput (one process and one worker per core, ``eval.bench_env``). Performance is
 measured here, never in timed tests.
 """
 
@@ -19,6 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eval.bench_env import env_figures
+from eval.bench_mpc import mpc_figures
+from eval.bench_planning import planning_figures
+from eval.bench_qp import qp_figures
 from toro_gym.planning.footsteps import GaitConfig
 from toro_gym.sim import ClosedLoop, SimConfig
 from toro_gym.terrain import TerrainConfig
@@ -75,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m eval.bench", description=__doc__.splitlines()[0])
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
+    p.add_argument("--no-env", action="store_true", help="skip the env throughput section (eval.bench_env)")
     args = p.parse_args(argv)
     ticks, seconds = (500, 3.0) if args.quick else (5000, 12.0)
     figures: dict[str, float | str] = {
@@ -83,12 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     }
     figures.update(mj_step_figures(ticks))
     figures.update(controller_figures(seconds))
-    from eval.bench_qp import qp_figures
-
     figures.update({f"qp_{k}": v for k, v in qp_figures(reps=300 if args.quick else 3000).items()})
-    for name, module in (("planning", "eval.bench_planning"), ("mpc", "eval.bench_mpc")):
-        mod = __import__(module, fromlist=["x"])
-        figures.update(getattr(mod, f"{name}_figures")())
+    figures.update(planning_figures())
+    figures.update(mpc_figures())
+    if not args.no_env:
+        figures.update(env_figures(seconds=2.0 if args.quick else 10.0))
     text = json.dumps(figures, indent=2)
     print(text)
     if args.json is not None:
