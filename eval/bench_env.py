@@ -5,7 +5,8 @@ process and with one worker per core, and the policy rate's effect.
 
 Random actions (what a training run starts with: a replan and new MPC weights every step) on
 ``toro_gym/WalkFlat-v0``; resets are timed apart. The host's load average is reported with the
-figures: other jobs on the same cores slow every number here.
+figures: other jobs on the same cores slow every wall-clock number here; ``env_sim_rtf_1proc_cpu``
+(simulated seconds per CPU second of the process) is what one idle core would give.
 """
 
 from __future__ import annotations
@@ -33,18 +34,20 @@ def _run(env: gym.Env, seconds: float, seed: int = 0) -> dict[str, float]:
     reset_s = time.perf_counter() - t0
     env.action_space.seed(seed)
     u = env.unwrapped
-    steps, sim, wall, jump = 0, 0.0, 0.0, 0.0
+    steps, sim, wall, cpu, jump = 0, 0.0, 0.0, 0.0, 0.0
     while sim < seconds:
         a = env.action_space.sample()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         _, _, term, trunc, info = env.step(a)
         wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         steps += 1
         sim += u.policy_dt
         jump = max(jump, info["tau_max_jump"])
         if term or trunc:
             env.reset()
-    return {"steps_per_s": steps / wall, "rtf": sim / wall, "reset_s": reset_s, "tau_max_jump": jump}
+    return {"steps_per_s": steps / wall, "rtf": sim / wall, "rtf_cpu": sim / cpu, "reset_s": reset_s,
+            "tau_max_jump": jump}
 
 
 def policy_rate_figures(seconds: float) -> dict[str, float]:
@@ -149,6 +152,7 @@ def env_figures(seconds: float = 10.0, workers: int | None = None) -> dict[str, 
     figures = {
         "env_steps_per_s_1proc": one["steps_per_s"],
         "env_sim_rtf_1proc": one["rtf"],
+        "env_sim_rtf_1proc_cpu": one["rtf_cpu"],
         "env_reset_s": one["reset_s"],
     }
     figures.update(all_cores_figures(seconds, workers))

@@ -147,8 +147,8 @@ class ChallengeConfig:
     def default(cls) -> ChallengeConfig:
         """The calibrated challenge of ``WalkMixed-v0`` (zero-action fall rate in docs/env.md)."""
         return cls(
-            push_force=80.0, push_duration=0.2, push_interval=3.0, push_start=1.0,
-            terrain_scale=0.2, mass_scale=0.1, friction_scale=0.2, sensor_noise=1.0,
+            push_force=60.0, push_duration=0.2, push_interval=4.0, push_start=1.0,
+            terrain_scale=0.1, mass_scale=0.05, friction_scale=0.1, sensor_noise=0.2,
         )
 
     @classmethod
@@ -170,11 +170,6 @@ class ChallengeConfig:
         raise ValueError(
             f"WalkEnv.challenge = {value!r}: must be a bool, a dict of ChallengeConfig fields or one"
         )
-
-    @property
-    def active(self) -> bool:
-        return any(getattr(self, n) > 0 for n in
-                   ("push_force", "terrain_scale", "mass_scale", "friction_scale", "sensor_noise"))
 
 
 class WalkEnv(gym.Env):
@@ -255,8 +250,9 @@ class WalkEnv(gym.Env):
     ``"diverged"`` (non-finite accelerations or state, or a MuJoCo BADQACC/BADQPOS/BADQVEL
     warning); ``"error"`` (an exception inside the controller or MuJoCo, its text in
     ``info["error"]``). ``step`` never raises once its action is valid; ``info["fell"]`` is true
-    for all three. Truncated: by ``TimeLimit`` (the ids' ``max_episode_steps`` = 1000 = 20 s at
-    20 ms) and by the env itself once ``episode_seconds`` are simulated.
+    for all three. Truncated: by ``TimeLimit`` (the ids' ``max_episode_steps``: 1000 = 20 s at
+    20 ms, 2000 for ``WalkMattress-v0``, whose 40 s reach the mattress) and by the env itself once
+    ``episode_seconds`` are simulated (the last step is shortened to end there).
 
     ## Arguments
     ``gym.make("toro_gym/Walk-v0", terrain="flat", ...)``; an invalid value raises ``ValueError``
