@@ -160,14 +160,20 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
 
 
 def test_interrupts_are_held_during_a_save_and_delivered_after():
-    reached_end = False
-    with pytest.raises(KeyboardInterrupt):
-        with ppo.deferred_interrupts():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # a handler would run here if the signal were not held
-            reached_end = True
-    assert reached_end
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # a process started in the background (CI, nohup) inherits SIGINT ignored: install Python's
+    # default handler for the test so that the mechanism is tested however pytest was started
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        reached_end = False
+        with pytest.raises(KeyboardInterrupt):
+            with ppo.deferred_interrupts():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # a handler would run here if the signal were not held
+                reached_end = True
+        assert reached_end
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, outer)
 
 
 def test_statistics_are_found_beside_every_kind_of_model_file(tmp_path):
