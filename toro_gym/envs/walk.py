@@ -77,9 +77,10 @@ def limit_blas_threads(n: int) -> int:
     """Set the thread count of every OpenBLAS loaded in this process (numpy's and scipy's), as
     threadpoolctl does; returns how many libraries were set (0 where none is found, e.g. not Linux).
 
-    The controller's linear algebra is many small products (the MPC's 21 x 21 matrix exponentials,
-    6 x 35 Jacobians): BLAS threads only contend, the more so with one env worker per core
-    (measured: 1 thread = 7x the closed loop's speed of 2 threads on 2 busy cores)."""
+    The controller's linear algebra is many small products (6 x 35 Jacobians, the MPC's 21 x 21
+    blocks): BLAS threads only contend, the more so with one env worker per core (measured with the
+    MPC's former ``scipy.linalg.expm``: 1 thread ran the closed loop 7x faster than 2 on 2 busy
+    cores; see docs/env.md)."""
     import ctypes
 
     try:
