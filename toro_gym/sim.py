@@ -115,6 +115,7 @@ class SimConfig:
     momentum_estimator: str = "kinematic"
     """Where the MPC's momentum state comes from: ``"kinematic"`` (pinocchio's centroidal map at the
     measured state) or ``"kf"`` (the momentum Kalman filter fusing it with the ankle F/T wrenches)."""
+
     def __post_init__(self) -> None:
         o = "SimConfig"
         check_choice(o, "base_estimator", self.base_estimator, ("ideal",))
