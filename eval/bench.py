@@ -12,7 +12,6 @@ measured here, never in timed tests.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eval._io import emit_json
 from eval.bench_env import env_figures
 from eval.bench_mpc import mpc_figures
 from eval.bench_planning import planning_figures
@@ -94,11 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     figures.update(mpc_figures())
     if not args.no_env:
         figures.update(env_figures(seconds=2.0 if args.quick else 10.0))
-    text = json.dumps(figures, indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    emit_json(figures, args.json)
     return 0
 
 

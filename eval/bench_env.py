@@ -12,7 +12,6 @@ figures: other jobs on the same cores slow every wall-clock number here; ``env_s
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 import toro_gym  # noqa: F401  (registers the ids)
+from eval._io import emit_json
 
 ENV_ID = "toro_gym/WalkFlat-v0"
 FRAME_SECONDS = {"mattress": 26.0}
@@ -178,11 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fall_episodes > 0:
         figures.update(fall_rate_figures(args.fall_episodes))
     figures = {k: float(np.round(v, 4)) for k, v in figures.items()}
-    text = json.dumps(figures, indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    emit_json(figures, args.json)
     return 0
 
 

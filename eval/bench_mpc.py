@@ -21,11 +21,12 @@ numpy, the figures are those of whatever BLAS threading the process has.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from eval._io import emit_json
 
 # Small dense BLAS calls and OpenBLAS worker threads contend on a loaded 2-core machine (the
 # condensed solve runs 30-100x slower with 2 threads); the loop is meant to run single-threaded.
@@ -108,11 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reps", type=int, default=200, help="solves per figure (KF: 20x)")
     p.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = p.parse_args(argv)
-    text = json.dumps(mpc_figures(args.reps), indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    emit_json(mpc_figures(args.reps), args.json)
     return 0
 
 
