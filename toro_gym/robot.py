@@ -93,8 +93,10 @@ class StateBridge:
         self.nq, self.nv = pin_model.nq, pin_model.nv
         self._R = np.empty((3, 3))
         # robot dofs may be preceded/followed by terrain dofs (mattress tiles) in MuJoCo
-        self._qadr0 = mj_model.jnt_qposadr[0]
-        self._dadr0 = mj_model.jnt_dofadr[0]
+        self.qadr0 = int(mj_model.jnt_qposadr[0])
+        """qpos address of the robot's free joint."""
+        self.dadr0 = int(mj_model.jnt_dofadr[0])
+        """qvel address of the robot's free joint."""
 
     def mj_to_pin(self, qpos: np.ndarray, qvel: np.ndarray, q_out: np.ndarray, v_out: np.ndarray) -> None:
         """MuJoCo (qpos, qvel) -> pinocchio (q, v)."""
@@ -104,7 +106,7 @@ class StateBridge:
 
     def base_to_pin(self, qpos: np.ndarray, qvel: np.ndarray, q_out: np.ndarray, v_out: np.ndarray) -> None:
         """The floating-base part of :meth:`mj_to_pin` only (joints come from the encoders)."""
-        a, d = self._qadr0, self._dadr0
+        a, d = self.qadr0, self.dadr0
         q_out[0:3] = qpos[a : a + 3]
         q_out[3:6] = qpos[a + 4 : a + 7]  # (w, x, y, z) -> (x, y, z, w)
         q_out[6] = qpos[a + 3]
@@ -114,7 +116,7 @@ class StateBridge:
 
     def pin_to_mj(self, q: np.ndarray, v: np.ndarray, qpos_out: np.ndarray, qvel_out: np.ndarray) -> None:
         """pinocchio (q, v) -> MuJoCo (qpos, qvel); other MuJoCo dofs are left untouched."""
-        a, d = self._qadr0, self._dadr0
+        a, d = self.qadr0, self.dadr0
         qpos_out[a : a + 3] = q[0:3]
         qpos_out[a + 3] = q[6]
         qpos_out[a + 4 : a + 7] = q[3:6]

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from toro_gym._jit import kernel
 from toro_gym._validate import check_choice, check_range
 from toro_gym.constants import (
     ANKLE_FT_SITES,
@@ -169,9 +170,7 @@ class ClosedLoop:
         self.q = np.zeros(self.pin_model.nq)
         self.v = np.zeros(self.pin_model.nv)
         self.ft_wrench = np.zeros((2, 6))
-        self._ft_world = np.zeros((2, 2, 3, 1))
-        self._f_ankle = np.zeros((2, 3))
-        self._rxf = np.zeros((2, 3))
+        self._noisy = any(getattr(config, name) > 0 for name in NOISE_FIELDS)
         self.wbc: WholeBodyController | None = None
         self.reference: WalkingReference | None = None
         self.last_controller_us = 0.0
@@ -220,24 +219,39 @@ class ClosedLoop:
         return self.tick_count * CONTROL_DT
 
     # ------------------------------------------------------------------ sensing
-    def read_state(self) -> None:
-        """Encoders and the ideal base estimator -> pinocchio (q, v); ankle F/T -> ``ft_wrench``."""
+    def read_state(self) -> bool:
+        """Encoders and the ideal base estimator -> pinocchio (q, v); ankle F/T -> ``ft_wrench``.
+        Returns whether the state read is finite."""
         d, cfg = self.data, self.cfg
-        self.bridge.base_to_pin(d.qpos, d.qvel, self.q, self.v)  # the ideal base estimator
-        s = d.sensordata
-        self.q[7:] = s[self.sens_pos]
-        self.v[6:] = s[self.sens_vel]
+        b = self.bridge
+        finite = _read_sensors(
+            d.qpos, d.qvel, d.sensordata, d.site_xmat, d.site_xpos, b.qadr0, b.dadr0, self.sens_pos,
+            self.sens_vel, self.sens_ft_idx, self.ft_site_ids, self.sole_site_ids, self.foot_weight,
+            self.q, self.v, self.ft_wrench,
+        )
+        if self._noisy:
+            self._add_noise()
+        self.ft_wrench[:, 2] += cfg.ft_bias_force
+        return finite
+
+    def _add_noise(self) -> None:
+        """White noise on the encoders, the ideal base estimate and the F/T wrenches (SimConfig)."""
+        cfg, rng = self.cfg, self.rng
         if cfg.joint_noise_pos > 0:
-            self.q[7:] += self.rng.normal(0.0, cfg.joint_noise_pos, self.q.size - 7)
+            self.q[7:] += rng.normal(0.0, cfg.joint_noise_pos, self.q.size - 7)
         if cfg.joint_noise_vel > 0:
-            self.v[6:] += self.rng.normal(0.0, cfg.joint_noise_vel, self.v.size - 6)
+            self.v[6:] += rng.normal(0.0, cfg.joint_noise_vel, self.v.size - 6)
         if cfg.base_noise_pos > 0:
-            self.q[0:3] += self.rng.normal(0.0, cfg.base_noise_pos, 3)
+            self.q[0:3] += rng.normal(0.0, cfg.base_noise_pos, 3)
         if cfg.base_noise_vel > 0:
-            self.v[0:3] += self.rng.normal(0.0, cfg.base_noise_vel, 3)
+            self.v[0:3] += rng.normal(0.0, cfg.base_noise_vel, 3)
         if cfg.base_noise_angvel > 0:
-            self.v[3:6] += self.rng.normal(0.0, cfg.base_noise_angvel, 3)
-        self._read_ft()
+            self.v[3:6] += rng.normal(0.0, cfg.base_noise_angvel, 3)
+        w = self.ft_wrench
+        if cfg.ft_noise_force > 0:
+            w[:, 0:3] += rng.normal(0.0, cfg.ft_noise_force, (2, 3))
+        if cfg.ft_noise_torque > 0:
+            w[:, 3:6] += rng.normal(0.0, cfg.ft_noise_torque, (2, 3))
 
     def measure_momentum(self) -> None:
         """``x_momentum = (c, l, k)``: CoM, linear momentum, angular momentum about the CoM (world),
@@ -248,37 +262,14 @@ class ClosedLoop:
             self.x_momentum[0:3] = self.dyn.x_c
             self.x_momentum[3:9] = self.dyn.h_g
 
-    def _read_ft(self) -> None:
-        """Ankle F/T (force the shank side exerts on the foot, site frame) -> ground reaction wrench
-        on the foot at the sole centre, world frame, neglecting the foot's inertia but not its weight."""
-        d = self.data
-        R = d.site_xmat[self.ft_site_ids].reshape(2, 3, 3)
-        np.matmul(R, d.sensordata[self.sens_ft_idx].reshape(2, 2, 3, 1), out=self._ft_world)
-        f_ankle = self._f_ankle
-        f_ankle[:] = self._ft_world[:, 0, :, 0]
-        # static balance of each foot: f_ground = -f_ankle - m_foot g, torque moved to the sole:
-        # tau_ground = -(t_ankle + r x f_ankle), r = p_ankle - p_sole
-        w = self.ft_wrench
-        np.negative(f_ankle, out=w[:, 0:3])
-        w[:, 2] += self.foot_weight
-        r = d.site_xpos[self.ft_site_ids] - d.site_xpos[self.sole_site_ids]
-        for i in (LEFT, RIGHT):  # mju_cross: 10x cheaper than np.cross on 3-vectors
-            mujoco.mju_cross(self._rxf[i], r[i], f_ankle[i])
-        np.add(self._rxf, self._ft_world[:, 1, :, 0], out=w[:, 3:6])
-        np.negative(w[:, 3:6], out=w[:, 3:6])
-        cfg = self.cfg
-        if cfg.ft_noise_force > 0:
-            w[:, 0:3] += self.rng.normal(0.0, cfg.ft_noise_force, (2, 3))
-        if cfg.ft_noise_torque > 0:
-            w[:, 3:6] += self.rng.normal(0.0, cfg.ft_noise_torque, (2, 3))
-        w[:, 2] += cfg.ft_bias_force
-
     # ------------------------------------------------------------------ the loop
     def tick(self) -> None:
         """One 1 kHz control tick followed by one ``mj_step``."""
         d = self.data
         t0 = time.perf_counter_ns()
-        self.read_state()
+        if not self.read_state():  # a diverged simulation: nothing to control
+            self.diverged = True
+            return
         self.dyn.update(self.q, self.v)
         if self.kf is not None:
             self.kf.predict(self.ft_wrench, self.dyn.p_feet, CONTROL_DT)
@@ -374,3 +365,63 @@ def run_loop(
     wall = time.perf_counter() - wall0
     metrics = rollout_metrics(rec, fall_time is not None, fall_time, wall)
     return metrics, rec, loop
+
+
+NOISE_FIELDS = ("joint_noise_pos", "joint_noise_vel", "base_noise_pos", "base_noise_vel", "base_noise_angvel",
+                "ft_noise_force", "ft_noise_torque")
+"""The white-noise settings of :class:`SimConfig`."""
+
+
+@kernel
+def _read_sensors(qpos, qvel, sensordata, site_xmat, site_xpos, qadr0, dadr0, sens_pos, sens_vel,
+                  sens_ft_idx, ft_site_ids, sole_site_ids, foot_weight, q, v, ft_wrench):  # pragma: no cover
+    """:meth:`ClosedLoop.read_state` without the noise: the ideal base estimator (MuJoCo's free joint,
+    ``(w, x, y, z)`` quaternion and world linear velocity, to pinocchio's ``(x, y, z, w)`` and local
+    velocity), the encoders, and the ankle F/T (force the shank side exerts on the foot, site frame)
+    turned into the ground reaction wrench on the foot at the sole centre, world frame, neglecting the
+    foot's inertia but not its weight: ``f_ground = -f_ankle - m_foot g``, ``tau_ground = -(t_ankle +
+    r x f_ankle)``, ``r = p_ankle - p_sole``. Returns whether ``q`` and ``v`` are finite."""
+    a, dv = qadr0, dadr0
+    w, x, y, z = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
+    for k in range(3):
+        q[k] = qpos[a + k]
+        q[3 + k] = qpos[a + 4 + k]
+    q[6] = w
+    # R(quat), unit quaternion; v_local = R^T v_world
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    R[1, 0], R[1, 1], R[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    R[2, 0], R[2, 1], R[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    for k in range(3):
+        v[k] = R[0, k] * qvel[dv] + R[1, k] * qvel[dv + 1] + R[2, k] * qvel[dv + 2]
+        v[3 + k] = qvel[dv + 3 + k]
+    for j in range(sens_pos.shape[0]):
+        q[7 + j] = sensordata[sens_pos[j]]
+        v[6 + j] = sensordata[sens_vel[j]]
+    for f in range(2):
+        Rs = site_xmat[ft_site_ids[f]]  # row-major 3 x 3
+        fw = np.empty(3)
+        tw = np.empty(3)
+        for i in range(3):
+            sf = 0.0
+            st = 0.0
+            for k in range(3):
+                sf += Rs[3 * i + k] * sensordata[sens_ft_idx[6 * f + k]]
+                st += Rs[3 * i + k] * sensordata[sens_ft_idx[6 * f + 3 + k]]
+            fw[i] = sf
+            tw[i] = st
+        pa = site_xpos[ft_site_ids[f]]
+        ps = site_xpos[sole_site_ids[f]]
+        r0, r1, r2 = pa[0] - ps[0], pa[1] - ps[1], pa[2] - ps[2]
+        ft_wrench[f, 0] = -fw[0]
+        ft_wrench[f, 1] = -fw[1]
+        ft_wrench[f, 2] = -fw[2] + foot_weight[f]
+        ft_wrench[f, 3] = -(tw[0] + r1 * fw[2] - r2 * fw[1])
+        ft_wrench[f, 4] = -(tw[1] + r2 * fw[0] - r0 * fw[2])
+        ft_wrench[f, 5] = -(tw[2] + r0 * fw[1] - r1 * fw[0])
+    acc = 0.0  # NaN or inf anywhere makes the sum non-finite
+    for k in range(q.shape[0]):
+        acc += q[k]
+    for k in range(v.shape[0]):
+        acc += v[k]
+    return np.isfinite(acc)

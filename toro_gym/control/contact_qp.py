@@ -72,6 +72,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from toro_gym._jit import kernel
 from toro_gym._validate import check_choice, check_range
 from toro_gym.constants import FOOT_LENGTH, FOOT_WIDTH
 
@@ -159,18 +160,6 @@ class ContactQPConfig:
         return C
 
 
-# skew(r).ravel() == r @ _SKEW_BASIS
-_SKEW_BASIS = np.zeros((3, 9))
-for _l, (_j, _m) in enumerate(((2, 1), (0, 2), (1, 0))):
-    _SKEW_BASIS[_l, 3 * _j + _m] = 1.0
-    _SKEW_BASIS[_l, 3 * _m + _j] = -1.0
-
-
-def _view(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """``a`` reshaped without a copy (raises if impossible), so writes land in the parent buffer."""
-    return a.reshape(shape, copy=False)
-
-
 class ContactQP:
     """The contact-wrench QP with preallocated buffers; one instance per controller.
 
@@ -190,37 +179,18 @@ class ContactQP:
         self._CT_foot = np.ascontiguousarray(C_foot.T)
         self._C = np.zeros((N_ROW, N_VAR))
         self._C[:10, :6] = self._C[10:, 6:] = C_foot
-        sqrt_qc = np.sqrt(cfg.q_c)
-        self._neg_sqrt_qc = -sqrt_qc
-        self._skew_basis = _SKEW_BASIS * np.repeat(sqrt_qc[3:], 3)
-        self._neg_sqrt_qf = -np.sqrt(np.tile(cfg.q_f, 2)).reshape(2, 2, 3)
-        self._box_default = np.stack(cfg.default_box())[:, None, :]  # [lower/upper, 1, component]
-
+        self._sqrt_qc = np.sqrt(cfg.q_c)
+        self._q_f = np.tile(cfg.q_f, 2)
+        self._box_lo, self._box_hi = cfg.default_box()
+        self._zero_fd = np.zeros((2, 6))
         # The cost is 1/2 |A_bar u - b_bar|^2 with A_bar = [sqrt(Q_c) G T; sqrt(Q_f)] (18, 12) and
-        # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (kept
-        # negated in b_bar). The (6, 3) block of foot i, column block c (force, torque) of G T is
-        # M[i, c] @ R_i with M[i, 0] = sqrt(Q_c) [I3; skew(r_i)], M[i, 1] = sqrt(Q_c) [0; I3].
-        self._A_bar = np.zeros((6 + N_VAR, N_VAR))
-        self._A_bar[6:] = np.diag(np.sqrt(np.tile(cfg.q_f, 2)))
-        self._A_blocks = self._A_bar[:6].reshape(6, 2, 2, 3).transpose(1, 2, 0, 3)  # [foot, c, row, col]
-        self._M = np.zeros((2, 2, 6, 3))
-        self._M[:, 0, :3, :] = np.diag(sqrt_qc[:3])
-        self._M[:, 1, 3:, :] = np.diag(sqrt_qc[3:])
-        self._M_skew = _view(self._M[:, 0, 3:, :], (2, 9))
+        # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (_build).
         self._H = np.zeros((N_VAR, N_VAR))
         self._f = np.zeros(N_VAR)
-        self._neg_b_bar = np.zeros(6 + N_VAR)
-        self._neg_b_bar_d = self._neg_b_bar[6:].reshape(2, 2, 3)  # -sqrt(Q_f) u_d [foot, f/tau, xyz]
-        self._beta = np.zeros(2)
-        self._beta_col = self._beta[:, None]
-        self._u_imp = np.zeros((2, 6))
-        self._beta_u_imp = np.zeros((2, 6))
+        self._beta_u_imp = np.zeros((2, 6))  # (1 - alpha) u_imp, foot frames
         # daqp layout: 12 simple bounds first, then the 20 rows (no lower bound)
         self._bounds = np.full((2, N_VAR + N_ROW), -_NO_BOUND)
         self._blower, self._bupper = self._bounds
-        self._box = _view(self._bounds[:, :N_VAR], (2, 2, 6))  # [lower/upper, foot, component]
-        self._row_ub = _view(self._bupper[N_VAR:], (2, 10))
-        self._u_imp3 = self._u_imp.reshape(2, 2, 3)
         self._u_fallback = np.zeros((2, 2, 3))  # [foot, force/torque, xyz]
         self._out = np.zeros((2, 6))
         self._out3 = self._out.reshape(2, 2, 3)
@@ -328,28 +298,10 @@ class ContactQP:
 
     # ------------------------------------------------------------------------------ problem data
     def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d) -> None:
-        """Fill H, f and the bounds in place (12 small NumPy calls, 13 with f_d; no allocation)."""
-        # A_bar: blocks sqrt(Q_c) [[R_i, 0], [skew(r_i) R_i, R_i]] over the constant sqrt(Q_f)
-        np.matmul(r_foot_com_world, self._skew_basis, out=self._M_skew)
-        np.matmul(self._M, R_foot_world[:, None], out=self._A_blocks)
-        np.matmul(self._A_bar.T, self._A_bar, out=self._H)
-        np.multiply(self._neg_sqrt_qc, b, out=self._neg_b_bar[:6])
-        if f_d is None:
-            self._neg_b_bar_d.fill(0.0)
-        else:
-            # v^T R == (R^T v)^T: both 3-vectors of each foot into the foot frame at once
-            np.matmul(f_d.reshape(2, 2, 3), R_foot_world, out=self._neg_b_bar_d)
-            np.multiply(self._neg_sqrt_qf, self._neg_b_bar_d, out=self._neg_b_bar_d)
-        np.matmul(self._neg_b_bar, self._A_bar, out=self._f)
-
-        # (25): box alpha lo + beta u_imp <= u <= alpha hi + beta u_imp; rows C u <= max(C beta u_imp, 0)
-        np.subtract(1.0, alpha, out=self._beta)
-        np.matmul(w_imp.reshape(2, 2, 3), R_foot_world, out=self._u_imp3)
-        np.multiply(self._beta_col, self._u_imp, out=self._beta_u_imp)
-        np.matmul(self._beta_u_imp, self._CT_foot, out=self._row_ub)
-        np.maximum(self._row_ub, 0.0, out=self._row_ub)
-        np.multiply(alpha[:, None], self._box_default, out=self._box)
-        np.add(self._box, self._beta_u_imp, out=self._box)
+        """Fill H, f and the bounds in place."""
+        _build(r_foot_com_world, R_foot_world, alpha, w_imp, b, self._zero_fd if f_d is None else f_d,
+               self._sqrt_qc, self._q_f, self._CT_foot, self._box_lo, self._box_hi,
+               self._H, self._f, self._bounds, self._beta_u_imp)
 
     def _fallback(self, alpha: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` (2, 2, 3), foot frames."""
@@ -389,3 +341,64 @@ class ContactQP:
         np.matmul(u, R_foot_world.transpose(0, 2, 1), out=self._out3)
         self.solve_time_us = (time.perf_counter_ns() - t0) * 1e-3
         return self._out
+
+
+@kernel
+def _build(r, R, alpha, w_imp, b, f_d, sqrt_qc, q_f, CT_foot, box_lo, box_hi,
+           H, f, bounds, beta_u_imp):  # pragma: no cover
+    """The QP data of the module docstring: ``A = sqrt(Q_c) G T`` (6 x 12), whose block of foot ``i``
+    is ``[[R_i, 0], [skew(r_i) R_i, R_i]]``; ``H = A' A + Q_f``; ``f = -(A' sqrt(Q_c) b + Q_f u_d)``
+    with ``u_d`` the desired wrenches in the foot frames; the (25) box
+    ``alpha lo + beta u_imp <= u <= alpha hi + beta u_imp`` and rows ``C u <= max(C beta u_imp, 0)``
+    (``bounds`` = [lower; upper] over 12 variables then 20 rows; row lower bounds stay -inf)."""
+    A = np.zeros((6, 12))
+    for i in range(2):
+        c0 = 6 * i
+        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+        for k in range(3):
+            R0k, R1k, R2k = R[i, 0, k], R[i, 1, k], R[i, 2, k]
+            # force columns: [R; skew(r) R], torque columns: [0; R]
+            A[0, c0 + k] = R0k
+            A[1, c0 + k] = R1k
+            A[2, c0 + k] = R2k
+            A[3, c0 + k] = r1 * R2k - r2 * R1k
+            A[4, c0 + k] = r2 * R0k - r0 * R2k
+            A[5, c0 + k] = r0 * R1k - r1 * R0k
+            A[3, c0 + 3 + k] = R0k
+            A[4, c0 + 3 + k] = R1k
+            A[5, c0 + 3 + k] = R2k
+    for row in range(6):
+        for c in range(12):
+            A[row, c] *= sqrt_qc[row]
+    for p in range(12):
+        for q in range(p, 12):
+            acc = 0.0
+            for row in range(6):
+                acc += A[row, p] * A[row, q]
+            H[p, q] = acc
+            H[q, p] = acc
+        H[p, p] += q_f[p]
+    for p in range(12):
+        acc = 0.0
+        for row in range(6):
+            acc += A[row, p] * sqrt_qc[row] * b[row]
+        i, j = p // 6, p % 6
+        base = 3 * (j // 3)
+        k = j % 3  # u_d[i, j] = (R_i' f_d[i, base:base + 3])[k]
+        u_d = R[i, 0, k] * f_d[i, base] + R[i, 1, k] * f_d[i, base + 1] + R[i, 2, k] * f_d[i, base + 2]
+        f[p] = -(acc + q_f[p] * u_d)
+    for i in range(2):
+        beta = 1.0 - alpha[i]
+        for j in range(6):
+            base = 3 * (j // 3)
+            k = j % 3
+            u_imp = (R[i, 0, k] * w_imp[i, base] + R[i, 1, k] * w_imp[i, base + 1]
+                     + R[i, 2, k] * w_imp[i, base + 2])
+            beta_u_imp[i, j] = beta * u_imp
+            bounds[0, 6 * i + j] = alpha[i] * box_lo[j] + beta * u_imp
+            bounds[1, 6 * i + j] = alpha[i] * box_hi[j] + beta * u_imp
+        for row in range(10):
+            acc = 0.0
+            for j in range(6):
+                acc += beta_u_imp[i, j] * CT_foot[j, row]
+            bounds[1, 12 + 10 * i + row] = max(acc, 0.0)

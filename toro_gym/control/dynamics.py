@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from toro_gym._jit import kernel
 from toro_gym.constants import FOOT_SITES, ROOT_BODY
 
 _I3 = np.eye(3)
@@ -68,14 +69,11 @@ class CentroidalDynamics:
         self.nu_feet = np.zeros((2, 6))
         self.Jdot_nu_feet = np.zeros((2, 6))
         self.h_g = np.zeros(6)
-        self._J_com = np.zeros((3, nv))
-        self._skew = np.zeros((3, 3))
+        self._J_raw = np.zeros((2, 6, nv))  # pinocchio's sole Jacobians w.r.t. v
+        self._a_raw = np.zeros((2, 6))  # ... and classical accelerations at zero joint acceleration
         self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
         self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
         self._zero_a = np.zeros(nv)
-        self._y = np.zeros(nv)
-        self._ya = np.zeros(nv)
-        self._z = np.zeros(nv)
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
@@ -85,75 +83,27 @@ class CentroidalDynamics:
         pin.crba(model, data, q)
         pin.computeCoriolisMatrix(model, data, q, v)
         pin.computeCentroidalMapTimeVariation(model, data, q, v)
-        m = self.mass
-        R = data.oMi[self.root_joint].rotation
-        self.R_c[:] = R
-        Ag = data.Ag
-        J_com = self._J_com
-        np.multiply(Ag[0:3], 1.0 / m, out=J_com)  # the linear rows of Ag are m J_com
-        np.matmul(Ag, v, out=self.h_g)
-        self.x_c[:] = data.com[0]
-        np.multiply(self.h_g[0:3], 1.0 / m, out=self.xd_c)
-        np.matmul(R, v[3:6], out=self.omega_c)
-        self.nu[0:3] = self.xd_c
-        self.nu[3:6] = self.omega_c
-        self.nu[6:] = v[6:]
-
-        # T^-1 = I + Delta (rows 0:6): xdot part [R^T, -R^T J_w R^T, -R^T J_q], omega part [0, R^T, 0]
-        D = self.Delta  # entries outside the blocks below stay zero
-        np.subtract(R.T, _I3, out=D[0:3, 0:3])
-        D[0:3, 3:6] = -R.T @ J_com[:, 3:6] @ R.T
-        D[0:3, 6:] = -R.T @ J_com[:, 6:]
-        D[3:6, 3:6] = D[0:3, 0:3]
-        # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
-        np.multiply(data.dAg[0:3], 1.0 / m, out=self.Tdot[0:3])
-        wx, wy, wz = v[3:6].tolist()
-        S = self._skew
-        S[0, 1], S[0, 2], S[1, 0], S[1, 2], S[2, 0], S[2, 1] = -wz, wy, wz, -wx, -wy, wx
-        np.matmul(R, S, out=self.Tdot[3:6, 3:6])
-
-        # feet: placements, Jacobians in CoM coordinates, twists and drifts
         pin.updateFramePlacements(model, data)
-        pin.forwardKinematics(model, data, q, v, self._zero_a)
-        acom_drift = data.dAg[0:3] @ v / m
+        pin.forwardKinematics(model, data, q, v, self._zero_a)  # the feet's classical accelerations
         for i, fid in enumerate(self.foot_frames):
             oMf = data.oMf[fid]
             self.p_feet[i] = oMf.translation
             self.R_feet[i] = oMf.rotation
-            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            self.J_feet[i] = J
-            self.J_feet[i] += J[:, 0:6] @ D
-            self.nu_feet[i] = J @ v
-            a = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
-            # Jdot_nu nu = Jdot v - J_nu Tdot v, and Tdot v = (acom_drift, 0, 0)
-            self.Jdot_nu_feet[i] = a
-            self.Jdot_nu_feet[i, 0:3] -= acom_drift
+            self._J_raw[i] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            self._a_raw[i] = acc.vector
+        self.R_c[:] = data.oMi[self.root_joint].rotation
+        _com_coordinates(
+            self.R_c, data.Ag, data.dAg, data.com[0], v, self.mass, self._J_raw, self._a_raw,
+            self.x_c, self.xd_c, self.omega_c, self.nu, self.h_g, self.Delta, self.Tdot,
+            self.J_feet, self.nu_feet, self.Jdot_nu_feet,
+        )
 
     # ------------------------------------------------------------------ CoM-coordinate products
-    def _Tinv(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """out = T^-1 x."""
-        np.copyto(out, x)
-        out[0:6] += self.Delta @ x
-        return out
-
-    def _TinvT(self, x: np.ndarray) -> np.ndarray:
-        """x <- T^-T x (in place)."""
-        x += self.Delta[0:6].T @ x[0:6]
-        return x
-
     def feedforward(self, nudot_d: np.ndarray, nu_d: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """``out = M nudot_d + C nu_d`` in CoM coordinates (eqs. (12) and (16) stacked), computed as
-        ``T^-T (M_pin (T^-1 nudot_d - T^-1 Tdot T^-1 nu_d) + C_pin T^-1 nu_d)`` without forming the
-        transformed matrices."""
-        y = self._Tinv(nu_d, self._y)
-        ya = self._Tinv(nudot_d, self._ya)
-        z = self._z
-        z[:] = 0.0
-        z[0:6] = self.Tdot @ y
-        ya -= self._Tinv(z, z)
-        np.matmul(self.data.M, ya, out=out)  # pinocchio 4's crba fills the whole symmetric M
-        out += self.data.C @ y
-        return self._TinvT(out)
+        """``out = M nudot_d + C nu_d`` in CoM coordinates (eqs. (12) and (16) stacked)."""
+        feedforward(self.Delta, self.Tdot, self.data.M, self.data.C, nudot_d, nu_d, out)
+        return out
 
     @property
     def M_pin(self) -> np.ndarray:
@@ -173,3 +123,109 @@ class CentroidalDynamics:
         Tdot = np.zeros((self.nv, self.nv))
         Tdot[0:6] = self.Tdot
         return Tinv.T @ (self.data.C - self.M_pin @ Tinv @ Tdot) @ Tinv
+
+
+@kernel
+def _com_coordinates(R, Ag, dAg, com, v, m, J_raw, a_raw, x_c, xd_c, omega_c, nu, h_g, Delta, Tdot,
+                     J_feet, nu_feet, Jdot_nu_feet):  # pragma: no cover
+    """The CoM-coordinate quantities of :meth:`CentroidalDynamics.update` from pinocchio's (see the
+    module docstring): ``J_com = Ag[0:3] / m``, ``h_g = Ag v``, ``T^-1 - I`` (``Delta``, rows 0:6),
+    ``Tdot`` rows 0:6, sole Jacobians ``J_nu = J T^-1``, twists ``J v`` and drifts
+    ``Jdot_nu nu = a - J_nu Tdot v`` with ``Tdot v = (dAg[0:3] v / m, 0, 0)``."""
+    nv = v.shape[0]
+    inv_m = 1.0 / m
+    for r in range(6):
+        s = 0.0
+        for c in range(nv):
+            s += Ag[r, c] * v[c]
+        h_g[r] = s
+    for k in range(3):
+        x_c[k] = com[k]
+        xd_c[k] = h_g[k] * inv_m
+        omega_c[k] = R[k, 0] * v[3] + R[k, 1] * v[4] + R[k, 2] * v[5]
+        nu[k] = xd_c[k]
+        nu[3 + k] = omega_c[k]
+    for c in range(6, nv):
+        nu[c] = v[c]
+    # T^-1 = I + Delta: xdot part [R^T, -R^T J_w R^T, -R^T J_q], omega part [0, R^T, 0]
+    for i in range(3):
+        for j in range(3):
+            Delta[i, j] = R[j, i] - (1.0 if i == j else 0.0)
+            Delta[3 + i, 3 + j] = Delta[i, j]
+    for i in range(3):  # -R^T J_com[:, 6:]
+        for c in range(6, nv):
+            Delta[i, c] = -(R[0, i] * Ag[0, c] + R[1, i] * Ag[1, c] + R[2, i] * Ag[2, c]) * inv_m
+    for i in range(3):  # -R^T J_w R^T with J_w = J_com[:, 3:6]
+        for j in range(3):
+            s = 0.0
+            for a in range(3):
+                rtj = 0.0  # (R^T J_w)[i, a]
+                for b in range(3):
+                    rtj += R[b, i] * Ag[b, 3 + a]
+                s += rtj * R[j, a]
+            Delta[i, 3 + j] = -s * inv_m
+    # Tdot rows: d/dt J_com = dAg[0:3] / m;  d/dt R = R [omega_local]x
+    acom = np.zeros(3)
+    for i in range(3):
+        s = 0.0
+        for c in range(nv):
+            Tdot[i, c] = dAg[i, c] * inv_m
+            s += dAg[i, c] * v[c]
+        acom[i] = s * inv_m
+    wx, wy, wz = v[3], v[4], v[5]
+    for i in range(3):
+        Tdot[3 + i, 3] = R[i, 1] * wz - R[i, 2] * wy
+        Tdot[3 + i, 4] = -R[i, 0] * wz + R[i, 2] * wx
+        Tdot[3 + i, 5] = R[i, 0] * wy - R[i, 1] * wx
+    for f in range(2):
+        for r in range(6):
+            s = 0.0
+            for c in range(nv):
+                s += J_raw[f, r, c] * v[c]
+            nu_feet[f, r] = s
+            for c in range(nv):
+                s = J_raw[f, r, c]
+                for k in range(6):
+                    s += J_raw[f, r, k] * Delta[k, c]
+                J_feet[f, r, c] = s
+            Jdot_nu_feet[f, r] = a_raw[f, r] - (acom[r] if r < 3 else 0.0)
+
+
+@kernel
+def feedforward(Delta, Tdot, M, C, nudot_d, nu_d, out):  # pragma: no cover
+    """``out = M_nu nudot_d + C_nu nu_d`` in CoM coordinates without forming them:
+    ``T^-T (M (T^-1 nudot_d - T^-1 Tdot T^-1 nu_d) + C T^-1 nu_d)``, with ``T^-1 = I + Delta`` and
+    ``Tdot`` non-zero in rows 0:6 only (pinocchio 4's crba fills the whole symmetric ``M``)."""
+    nv = nu_d.shape[0]
+    y = nu_d.copy()  # T^-1 nu_d
+    ya = nudot_d.copy()  # T^-1 nudot_d, then minus T^-1 Tdot y
+    for r in range(6):
+        sy = 0.0
+        sa = 0.0
+        for c in range(nv):
+            sy += Delta[r, c] * nu_d[c]
+            sa += Delta[r, c] * nudot_d[c]
+        y[r] += sy
+        ya[r] += sa
+    z = np.zeros(6)  # Tdot y (rows 0:6); T^-1 z = z + Delta[:, 0:6] z
+    for r in range(6):
+        s = 0.0
+        for c in range(nv):
+            s += Tdot[r, c] * y[c]
+        z[r] = s
+    for r in range(6):
+        s = z[r]
+        for c in range(6):
+            s += Delta[r, c] * z[c]
+        ya[r] -= s
+    for r in range(nv):
+        s = 0.0
+        for c in range(nv):
+            s += M[r, c] * ya[c] + C[r, c] * y[c]
+        out[r] = s
+    head = out[0:6].copy()  # T^-T: out += Delta^T out[0:6]
+    for c in range(nv):
+        s = 0.0
+        for r in range(6):
+            s += Delta[r, c] * head[r]
+        out[c] += s

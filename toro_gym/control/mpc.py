@@ -50,8 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.linalg import lapack
 
+from toro_gym._jit import kernel
 from toro_gym._validate import check_choice, check_range
 from toro_gym.constants import GRAVITY, LEFT, RIGHT, TOTAL_MASS
 
@@ -548,7 +548,6 @@ class MomentumMPC:
         centres, world, LEFT=0/RIGHT=1; ``contact`` (N, 2) bool; ``u_bar`` (N, 12) nominal inputs
         (default: :func:`reference_wrenches`). Timing: see the module docstring."""
         pr = self._prepare(x0, cop_ref, x_ref, p_feet, contact, u_bar)
-        n = self.config.horizon
         J_y, J_x, W, M, Kfull = self._J_y, self._J_x, self._W, self._M, self._Kfull
         q_y = self.weights["cop"]
         q_x = self._q_x()
@@ -570,21 +569,9 @@ class MomentumMPC:
         M[:, 0:9, 0:12] = pr.B
         M[:, 0:9, 12:21] = pr.A
 
-        P = np.zeros((10, 10))
-        for i in range(n - 1, -1, -1):
-            G = W[i] + M[i].T @ P @ M[i]
-            _, Ki, info = lapack.dposv(G[0:12, 0:12], G[0:12, 12:22])
-            if info != 0:
-                raise np.linalg.LinAlgError(f"MomentumMPC: stage {i} Hessian not positive definite")
-            Kfull[i] = -Ki
-            P = G[12:22, 12:22] - G[12:22, 0:12] @ Ki
-
+        if not _riccati(W, M, Kfull, self._xi):
+            raise np.linalg.LinAlgError("MomentumMPC: a stage Hessian is not positive definite")
         xi = self._xi  # rows xi_i = [du_i, dx_i, 1]; dx_0 = 0
-        xi[0, 12:21] = 0.0
-        for i in range(n):
-            xi[i, 0:12] = Kfull[i] @ xi[i, 12:22]
-            if i + 1 < n:
-                xi[i + 1, 12:21] = M[i, 0:9] @ xi[i]
         self.x_pred[0] = pr.x_free[0]
         self.x_pred[1:] = pr.x_free[1:] + np.einsum("ijk,ik->ij", M[:, 0:9], xi)
         self.cop_pred[:] = pr.cop_ref + np.einsum("ijk,ik->ij", J_y, xi)
@@ -631,3 +618,82 @@ class MomentumMPC:
         K_X = scipy.linalg.cho_solve(cho, P_u_tilde.T * Q_x)
         dU = K_Y @ (pr.cop_ref - pr.y_free).ravel() + K_X @ (pr.x_ref - pr.x_free[1:]).ravel()
         return np.where(pr.mask, pr.u_bar + dU.reshape(n, N_U), 0.0)
+
+
+@kernel
+def _riccati(W, M, Kfull, xi):  # pragma: no cover
+    """Backward Riccati recursion and forward pass of :meth:`MomentumMPC.solve`.
+
+    Stage ``i`` has the variable ``xi_i = [du_i (12), dx_i (9), 1]``, cost ``1/2 xi' W_i xi`` and
+    the map ``[dx_{i+1}, 1] = M_i xi_i``; the value function is ``1/2 s' P s`` on ``s = [dx, 1]``
+    (``P_N = 0``). Backward: ``G = W_i + M_i' P M_i``, ``du_i = -G_uu^-1 G_us s`` (Cholesky),
+    ``P <- G_ss - G_su G_uu^-1 G_us``. Forward from ``dx_0 = 0``. Fills ``Kfull`` (N, 12, 10) with
+    the affine gains and ``xi`` (N, 22); returns False if a ``G_uu`` is not positive definite."""
+    n = W.shape[0]
+    P = np.zeros((10, 10))
+    PM = np.empty((10, 22))
+    G = np.empty((22, 22))
+    L = np.empty((12, 12))
+    for i in range(n - 1, -1, -1):
+        Mi = M[i]
+        for r in range(10):
+            for c in range(22):
+                acc = 0.0
+                for k in range(10):
+                    acc += P[r, k] * Mi[k, c]
+                PM[r, c] = acc
+        for r in range(22):
+            for c in range(r, 22):
+                acc = W[i, r, c]
+                for k in range(10):
+                    acc += Mi[k, r] * PM[k, c]
+                G[r, c] = acc
+                G[c, r] = acc
+        # Cholesky G_uu = L L'
+        for r in range(12):
+            for c in range(r + 1):
+                acc = G[r, c]
+                for k in range(c):
+                    acc -= L[r, k] * L[c, k]
+                if r == c:
+                    if acc <= 0.0:
+                        return False
+                    L[r, r] = np.sqrt(acc)
+                else:
+                    L[r, c] = acc / L[c, c]
+        # K = G_uu^-1 G_us (12 x 10), by the two triangular solves; Kfull = -K
+        for c in range(10):
+            y = np.empty(12)
+            for r in range(12):
+                acc = G[r, 12 + c]
+                for k in range(r):
+                    acc -= L[r, k] * y[k]
+                y[r] = acc / L[r, r]
+            for r in range(11, -1, -1):
+                acc = y[r]
+                for k in range(r + 1, 12):
+                    acc -= L[k, r] * y[k]
+                y[r] = acc / L[r, r]
+            for r in range(12):
+                Kfull[i, r, c] = -y[r]
+        for r in range(10):
+            for c in range(10):
+                acc = G[12 + r, 12 + c]
+                for k in range(12):
+                    acc += G[12 + r, k] * Kfull[i, k, c]
+                P[r, c] = acc
+    for r in range(9):
+        xi[0, 12 + r] = 0.0
+    for i in range(n):
+        for r in range(12):
+            acc = 0.0
+            for k in range(10):
+                acc += Kfull[i, r, k] * xi[i, 12 + k]
+            xi[i, r] = acc
+        if i + 1 < n:
+            for r in range(9):
+                acc = 0.0
+                for k in range(22):
+                    acc += M[i, r, k] * xi[i, k]
+                xi[i + 1, 12 + r] = acc
+    return True

@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from toro_gym._jit import kernel
 from toro_gym.constants import CONTROL_DT
 from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig, u_to_wrenches
+from toro_gym.planning.reference import ReferenceSample
 
 
 class MPCTracking:
@@ -58,12 +60,20 @@ class MPCTracking:
         self._f_prev = np.zeros((2, 6))
         self._cur = np.zeros(13)  # (c0, l0, k0, F, t0) of the current plan
         self._prev = np.zeros(13)  # ... and of the previous one, for the cross-fade
-        self._ref_new = np.zeros(9)
-        self._ref_old = np.zeros(9)
         self._force = np.zeros(3)
         self._cop_ref = np.zeros((n, 2))
         self._x_ref = np.zeros((n, 9))
         self.solves = 0
+        # the reference at the knots of the last solve (see _sample_knots)
+        self._k_com = np.zeros((n + 1, 3))
+        self._k_vel = np.zeros((n + 1, 3))
+        self._k_vrp = np.zeros((n + 1, 3))
+        self._k_feet = np.zeros((n + 1, 2, 3))
+        self._k_contact = np.zeros((n + 1, 2), dtype=bool)
+        self._k_sample = ReferenceSample()
+        self._k_owner = None
+        self._k_revision = -1
+        self._k_t = 0.0
 
     def due(self, tick: int) -> bool:
         """True on the ticks where a new plan is computed."""
@@ -72,18 +82,14 @@ class MPCTracking:
     def plan(self, t: float, x0: np.ndarray, reference) -> None:
         """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
         (a :class:`~toro_gym.planning.reference.WalkingReference`)."""
-        knots = reference.sample_many(t + self._knots)
+        self._sample_knots(t, reference)
         # targets at the end of each stage (knots 1..N); feet and contacts over it (knots 0..N-1)
-        self._cop_ref[:] = knots["vrp"][1:, 0:2]
-        self._x_ref[:, 0:3] = knots["com_pos"][1:]
-        self._x_ref[:, 3:6] = self.m * knots["com_vel"][1:]
-        self._x_ref[:, 6:9] = 0.0
-        contact = knots["contact"][:-1]
-        lone = ~contact.any(axis=1)
-        if lone.any():  # no flight phases in a walk; guard against a planner edge
-            contact = contact.copy()
-            contact[lone] = True
-        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, knots["foot_pos"][:-1], contact)
+        self._cop_ref[:] = self._k_vrp[1:, 0:2]
+        self._x_ref[:, 0:3] = self._k_com[1:]
+        self._x_ref[:, 3:6] = self.m * self._k_vel[1:]
+        contact = self._k_contact[:-1].copy()
+        contact[~contact.any(axis=1)] = True  # no flight phases in a walk; guard against a planner edge
+        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, self._k_feet[:-1], contact)
         self._f_prev[:] = self._f_cur
         self._f_cur[:] = u_to_wrenches(u[0])
         self._force[:] = self._f_cur[:, 0:3].sum(axis=0)
@@ -96,29 +102,70 @@ class MPCTracking:
             self._f_prev[:] = self._f_cur
         self.solves += 1
 
-    def _integrate(self, plan: np.ndarray, t: float, out: np.ndarray) -> None:
-        """CoM position, velocity, acceleration (9,) of a plan (c0, l0, k0, F, t0) at time ``t``."""
-        tau = t - plan[12]
-        a = plan[9:12] / self.m + self.g
-        v0 = plan[3:6] / self.m
-        out[0:3] = plan[0:3] + v0 * tau + 0.5 * a * tau * tau
-        out[3:6] = v0 + a * tau
-        out[6:9] = a
+    def _sample_knots(self, t: float, reference) -> None:
+        """The reference at the knots ``t + i dt``, i = 0..N. One solve later the knots are the same
+        times shifted by one, so unless the reference changed since (its ``revision``), only the new
+        last knot is sampled (1 sample instead of N + 1)."""
+        n = self.cfg.horizon
+        shifted = (
+            reference is self._k_owner
+            and reference.revision == self._k_revision
+            and abs(t - self._k_t - self.cfg.dt) < 1e-9
+        )
+        first = n if shifted else 0
+        if shifted:
+            for a in (self._k_com, self._k_vel, self._k_vrp, self._k_feet, self._k_contact):
+                a[:-1] = a[1:]
+        s = self._k_sample
+        for i in range(first, n + 1):
+            reference.sample(t + self._knots[i], s)
+            self._k_com[i] = s.com_pos
+            self._k_vel[i] = s.com_vel
+            self._k_vrp[i] = s.vrp
+            self._k_feet[i] = s.foot_pos
+            self._k_contact[i] = s.contact
+        self._k_owner, self._k_revision, self._k_t = reference, reference.revision, t
 
     def apply(self, t: float, sample) -> None:
         """Overwrite the CoM references of ``sample`` with the plan integrated to time ``t`` (the
         first stage's wrench held: exact for the momentum dynamics) and set ``f_grf_d``, both
         cross-faded from the previous plan over the first MPC interval after a solve."""
-        new, old = self._ref_new, self._ref_old
-        self._integrate(self._cur, t, new)
-        s = min((t - self._cur[12]) / self.cfg.dt, 1.0)
-        self.f_grf_d[:] = self._f_cur
-        if s < 1.0:
-            self._integrate(self._prev, t, old)
-            new *= s
-            new += (1.0 - s) * old
-            self.f_grf_d *= s
-            self.f_grf_d += (1.0 - s) * self._f_prev
-        sample.com_pos[:] = new[0:3]
-        sample.com_vel[:] = new[3:6]
-        sample.com_acc[:] = new[6:9]
+        _apply(self._cur, self._prev, self._f_cur, self._f_prev, t, self.cfg.dt, self.m, self.g,
+               self.f_grf_d, sample.com_pos, sample.com_vel, sample.com_acc)
+
+
+@kernel
+def _integrate(plan, t, m, g, out):  # pragma: no cover
+    """CoM position, velocity, acceleration (9,) of a plan (c0, l0, k0, F, t0) at time ``t``."""
+    tau = t - plan[12]
+    for k in range(3):
+        a = plan[9 + k] / m + g[k]
+        v0 = plan[3 + k] / m
+        out[k] = plan[k] + v0 * tau + 0.5 * a * tau * tau
+        out[3 + k] = v0 + a * tau
+        out[6 + k] = a
+
+
+@kernel
+def _apply(cur, prev, f_cur, f_prev, t, dt, m, g, f_grf_d, com_pos, com_vel, com_acc):  # pragma: no cover
+    """:meth:`MPCTracking.apply`: ``s = (t - t_solve) / dt`` fades from the previous plan (0) to the
+    current one (1)."""
+    new = np.empty(9)
+    old = np.empty(9)
+    _integrate(cur, t, m, g, new)
+    s = min((t - cur[12]) / dt, 1.0)
+    if s < 1.0:
+        _integrate(prev, t, m, g, old)
+        for k in range(9):
+            new[k] = s * new[k] + (1.0 - s) * old[k]
+        for i in range(2):
+            for k in range(6):
+                f_grf_d[i, k] = s * f_cur[i, k] + (1.0 - s) * f_prev[i, k]
+    else:
+        for i in range(2):
+            for k in range(6):
+                f_grf_d[i, k] = f_cur[i, k]
+    for k in range(3):
+        com_pos[k] = new[k]
+        com_vel[k] = new[3 + k]
+        com_acc[k] = new[6 + k]

@@ -29,12 +29,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dgesv  # 3x less call overhead than np.linalg.solve for 12 x 12
 
+from toro_gym._jit import kernel
 from toro_gym._validate import check_range
-from toro_gym.constants import GRAVITY, LEFT, RIGHT
+from toro_gym.constants import GRAVITY
 from toro_gym.control.contact_qp import ContactQP, ContactQPConfig
-from toro_gym.control.dynamics import CentroidalDynamics
+from toro_gym.control.dynamics import CentroidalDynamics, feedforward
 
 
 def _vec(*v: float) -> tuple[float, ...]:
@@ -98,38 +98,46 @@ class WBCConfig:
         return math.sqrt(self.com_height / GRAVITY)
 
 
-def rotation_spring(R: np.ndarray, R_d: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarray:
+@kernel
+def rotation_spring(R, R_d, k, out):  # pragma: no cover
     """Quaternion rotational spring tau_r(Sigma, R^T R_d) in the world frame (paper ref. [26]).
 
     For ``R_err = R^T R_d`` with unit quaternion ``(eta, eps)`` the torque is
     ``-2 R E^T Sigma eps`` with ``E = eta I - [eps]x``; for a small rotation of ``R`` by ``theta``
     past ``R_d`` it is ``+Sigma theta`` (a wrench ``K (x - x^d)`` like the linear springs).
+    ``k`` (3,) is the diagonal of Sigma; writes and returns ``out`` (3,).
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (R.T @ R_d).ravel().tolist()  # R_err = R^T R_d
-    tr = r00 + r11 + r22
+    Re = np.empty((3, 3))  # R_err = R^T R_d
+    for i in range(3):
+        for j in range(3):
+            Re[i, j] = R[0, i] * R_d[0, j] + R[1, i] * R_d[1, j] + R[2, i] * R_d[2, j]
+    tr = Re[0, 0] + Re[1, 1] + Re[2, 2]
     eta = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
+    e = np.empty(3)
     if eta > 1e-6:
         s = 0.25 / eta
-        ex, ey, ez = (r21 - r12) * s, (r02 - r20) * s, (r10 - r01) * s
+        e[0], e[1], e[2] = (Re[2, 1] - Re[1, 2]) * s, (Re[0, 2] - Re[2, 0]) * s, (Re[1, 0] - Re[0, 1]) * s
     else:  # a half turn: the axis from the largest diagonal element
-        Re = R.T @ R_d
-        i = int(np.argmax(np.diag(Re)))
-        e = [0.0, 0.0, 0.0]
-        e[i] = 0.5 * math.sqrt(max(1 + 2 * Re[i, i] - tr, 0.0))
+        i = 0
+        for j in (1, 2):
+            if Re[j, j] > Re[i, i]:
+                i = j
+        e[i] = 0.5 * math.sqrt(max(1.0 + 2.0 * Re[i, i] - tr, 0.0))
         for j in ((i + 1) % 3, (i + 2) % 3):
-            e[j] = (Re[j, i] + Re[i, j]) / (4 * e[i])
-        ex, ey, ez = e
-    k0, k1, k2 = k
-    kx, ky, kz = k0 * ex, k1 * ey, k2 * ez
-    # -2 R E^T (Sigma eps), E^T x = eta x + eps cross x (scalar arithmetic: np.cross costs ~15 us)
-    out[:] = (-2.0 * (eta * kx + ey * kz - ez * ky), -2.0 * (eta * ky + ez * kx - ex * kz),
-              -2.0 * (eta * kz + ex * ky - ey * kx))
-    np.matmul(R, out.copy(), out=out)
+            e[j] = (Re[j, i] + Re[i, j]) / (4.0 * e[i])
+    kx, ky, kz = k[0] * e[0], k[1] * e[1], k[2] * e[2]
+    # -2 R E^T (Sigma eps), E^T x = eta x + eps cross x
+    w0 = -2.0 * (eta * kx + e[1] * kz - e[2] * ky)
+    w1 = -2.0 * (eta * ky + e[2] * kx - e[0] * kz)
+    w2 = -2.0 * (eta * kz + e[0] * ky - e[1] * kx)
+    for i in range(3):
+        out[i] = R[i, 0] * w0 + R[i, 1] * w1 + R[i, 2] * w2
     return out
 
 
-def rpy_to_matrix(rpy: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+@kernel
+def rpy_to_matrix(rpy, out):  # pragma: no cover
+    """R = Rz(yaw) Ry(pitch) Rx(roll); writes and returns ``out`` (3, 3)."""
     cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
     cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
     cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
@@ -188,6 +196,7 @@ class WholeBodyController:
         self.K_f = np.concatenate([config.k_foot_lin, config.k_foot_rot])
         self.D_f = np.concatenate([config.d_foot_lin, config.d_foot_rot])
         self.D_stab = np.array([config.d_stab_lin] * 3 + [config.d_stab_rot] * 3)
+        self.D_stab *= float(config.stabilization)  # zero: no stance-foot damping
         self.leg_cols = 6 + np.asarray(leg_idx)
         self.pose_idx = np.asarray(pose_idx)
         self.pose_cols = 6 + self.pose_idx
@@ -205,15 +214,9 @@ class WholeBodyController:
         self._nu_d = np.zeros(nv)
         self._nudot_d = np.zeros(nv)
         self._ff = np.zeros(nv)
-        self._rhs = np.zeros((12, 2))
-        self._rhs_v = self._rhs[:, 0].reshape(2, 6)
-        self._rhs_a = self._rhs[:, 1].reshape(2, 6)
-        self._e_twist = np.zeros((2, 6))
-        self._R_foot_d = np.zeros((2, 3, 3))
-        self._tmp3 = np.zeros(3)
         self._r = np.zeros((2, 3))
         self._alpha = np.zeros(2)
-        self._w_total = np.zeros((2, 6))
+        self._b_qp = np.zeros(6)
 
     def compute(
         self,
@@ -225,76 +228,114 @@ class WholeBodyController:
         ``f_grf_d``: optional (2, 6) desired foot wrenches of (14) (the MPC's), else zero
         regularization."""
         cfg, dyn, out = self.cfg, self.dyn, self.out
-        # (7): task-space references -> nu^d, nudot^d
-        nu_d, nudot_d = self._nu_d, self._nudot_d
-        nu_d[0:3] = ref.com_vel
-        nudot_d[0:3] = ref.com_acc
-        J = dyn.J_feet
-        rhs_v, rhs_a = self._rhs_v, self._rhs_a  # (2, 6) views of the two right-hand sides
-        rhs_v[:, 0:3] = ref.foot_vel
-        rhs_v[:, 3:6] = ref.foot_angvel
-        rhs_a[:, 0:3] = ref.foot_acc
-        rhs_a[:, 3:6] = ref.foot_angacc
-        rhs_a -= dyn.Jdot_nu_feet
-        np.subtract(dyn.nu_feet, rhs_v, out=self._e_twist)  # sole twist errors, for (24) below
-        # the CoM columns of a sole Jacobian are (I; 0); omega_c^d = 0 and qdot_pose^d = 0
-        rhs_v[:, 0:3] -= ref.com_vel
-        rhs_a[:, 0:3] -= ref.com_acc
-        _, _, sol, info = dgesv(J[:, :, self.leg_cols].reshape(12, 12), self._rhs)
-        if info != 0:
-            raise FloatingPointError(f"leg Jacobian singular (LAPACK dgesv info {info})")
-        nu_d[self.leg_cols] = sol[:, 0]
-        nudot_d[self.leg_cols] = sol[:, 1]
-
-        # (12), (16): feed-forward
-        ff = dyn.feedforward(nudot_d, nu_d, self._ff)
-        w_ff_c = ff[0:6]
-        tau = out.tau
-        tau[:] = ff[6:]
-
-        # (9): CoM impedance with (20) gains; waist rotational spring
-        w = out.w_c_imp
-        w[0:3] = self.K_c * (dyn.x_c - ref.com_pos) + self.D_c * (dyn.xd_c - ref.com_vel)
-        rotation_spring(dyn.R_c, self.R_waist_ref, self.K_w, self._tmp3)
-        w[3:6] = self._tmp3 + self.B_w * dyn.omega_c
-
-        # (24): foot impedance wrenches (the swing task; used by (25) for every foot)
-        w_imp = out.w_imp_feet
-        np.multiply(self.D_f, self._e_twist, out=w_imp)
-        w_imp[:, 0:3] += self.K_f[0:3] * (dyn.p_feet - ref.foot_pos)
-        for i in (LEFT, RIGHT):
-            Rd = rpy_to_matrix(ref.foot_rpy[i], self._R_foot_d[i])
-            w_imp[i, 3:6] += rotation_spring(dyn.R_feet[i], Rd, self.K_f[3:6], self._tmp3)
-
-        # (13)-(14), (25): contact wrenches
         alpha = self._alpha
-        if cfg.wrench_transition:
-            alpha[:] = ref.contact_weight
-        else:
-            alpha[:] = ref.contact
-        np.subtract(dyn.p_feet, dyn.x_c, out=self._r)
-        b_qp = w_ff_c - self.w_g - w
-        f = self.qp.solve(self._r, dyn.R_feet, alpha, w_imp, b_qp, f_grf_d)
+        alpha[:] = ref.contact_weight if cfg.wrench_transition else ref.contact
+        _tasks(
+            ref.com_pos, ref.com_vel, ref.com_acc, ref.foot_pos, ref.foot_vel, ref.foot_acc,
+            ref.foot_rpy, ref.foot_angvel, ref.foot_angacc,
+            dyn.x_c, dyn.xd_c, dyn.R_c, dyn.omega_c, dyn.p_feet, dyn.R_feet, dyn.J_feet, dyn.nu_feet,
+            dyn.Jdot_nu_feet, dyn.Delta, dyn.Tdot, dyn.M_pin, dyn.data.C, self.leg_cols,
+            self.K_c, self.D_c, self.K_w, self.B_w, self.R_waist_ref, self.K_f, self.D_f, self.w_g,
+            self._nu_d, self._nudot_d, self._ff, out.w_c_imp, out.w_imp_feet, self._r, self._b_qp,
+        )
+        # (13)-(14), (25): contact wrenches
+        f = self.qp.solve(self._r, dyn.R_feet, alpha, out.w_imp_feet, self._b_qp, f_grf_d)
         out.f_grf[:] = f
         out.qp_nonoptimal = bool(self.qp.nonoptimal)
-
-        # Section IV-C: stance-foot damping, ramped with the contact weight. The paper writes
-        # w_stabil = -D nu added to w in (23); with (23)'s "-J^T w" (the robot exerts -w on the
-        # foot, cf. (24)) a damper must enter as +D nu, which is what we implement: the force the
-        # robot applies to a moving stance foot is -D nu.
-        ws = out.w_stabil
-        if cfg.stabilization:
-            np.multiply(self.D_stab, dyn.nu_feet, out=ws)
-            ws *= alpha[:, None]
-        else:
-            ws[:] = 0.0
-        np.add(f, ws, out=self._w_total)
-
-        # (15)/(23): torques
-        tau -= self._w_total.reshape(12) @ J.reshape(12, -1)[:, 6:]
-        q_pose = q_joints[self.pose_idx]
-        qd_pose = dyn.nu[self.pose_cols]
-        tau[self.pose_idx] -= cfg.k_pose * (q_pose - self.q_pose_ref) + cfg.d_pose * qd_pose
-        np.clip(tau, -self.tau_limit, self.tau_limit, out=tau)
-        out.clipped = int(np.count_nonzero(np.abs(tau) >= self.tau_limit))
+        out.clipped = _torques(
+            self._ff, f, alpha, dyn.nu_feet, dyn.nu, self.D_stab, dyn.J_feet, q_joints, self.pose_idx,
+            self.q_pose_ref, cfg.k_pose, cfg.d_pose, self.tau_limit, out.tau, out.w_stabil,
+        )
         return out
+
+
+@kernel
+def _tasks(com_pos_d, com_vel_d, com_acc_d, foot_pos_d, foot_vel_d, foot_acc_d, foot_rpy_d, foot_angvel_d,
+           foot_angacc_d, x_c, xd_c, R_c, omega_c, p_feet, R_feet, J_feet, nu_feet, Jdot_nu_feet, Delta, Tdot,
+           M, C, leg_cols, K_c, D_c, K_w, B_w, R_waist_ref, K_f, D_f, w_g,
+           nu_d, nudot_d, ff, w_c_imp, w_imp, r, b_qp):  # pragma: no cover
+    """Steps 1-3 and the QP data of :class:`WholeBodyController` (the module docstring's list)."""
+    nv = nu_d.shape[0]
+    # (7): nu^d = J^-1 xdot^d, nudot^d = J^-1 (xddot^d - Jdot nu) with the Jacobian at the actual
+    # state. The CoM columns of a sole Jacobian are (I; 0); omega_c^d = 0 and qdot_pose^d = 0, so
+    # only the 12 x 12 leg block is solved.
+    A = np.empty((12, 12))
+    rhs = np.empty((12, 2))
+    for f in range(2):
+        for k in range(6):
+            row = 6 * f + k
+            for j in range(12):
+                A[row, j] = J_feet[f, k, leg_cols[j]]
+            if k < 3:
+                rhs[row, 0] = foot_vel_d[f, k] - com_vel_d[k]
+                rhs[row, 1] = foot_acc_d[f, k] - Jdot_nu_feet[f, k] - com_acc_d[k]
+            else:
+                rhs[row, 0] = foot_angvel_d[f, k - 3]
+                rhs[row, 1] = foot_angacc_d[f, k - 3] - Jdot_nu_feet[f, k]
+    sol = np.linalg.solve(A, rhs)
+    for c in range(nv):
+        nu_d[c] = 0.0
+        nudot_d[c] = 0.0
+    for k in range(3):
+        nu_d[k] = com_vel_d[k]
+        nudot_d[k] = com_acc_d[k]
+    for j in range(12):
+        nu_d[leg_cols[j]] = sol[j, 0]
+        nudot_d[leg_cols[j]] = sol[j, 1]
+    # (12), (16): feed-forward
+    feedforward(Delta, Tdot, M, C, nudot_d, nu_d, ff)
+    # (9): CoM impedance with the (20) gains; waist rotational spring
+    tmp = np.empty(3)
+    rotation_spring(R_c, R_waist_ref, K_w, tmp)
+    for k in range(3):
+        w_c_imp[k] = K_c[k] * (x_c[k] - com_pos_d[k]) + D_c[k] * (xd_c[k] - com_vel_d[k])
+        w_c_imp[3 + k] = tmp[k] + B_w[k] * omega_c[k]
+    # (24): foot impedance wrenches (the swing task; used by (25) for every foot)
+    R_d = np.empty((3, 3))
+    for f in range(2):
+        for k in range(3):
+            w_imp[f, k] = (D_f[k] * (nu_feet[f, k] - foot_vel_d[f, k])
+                           + K_f[k] * (p_feet[f, k] - foot_pos_d[f, k]))
+        rpy_to_matrix(foot_rpy_d[f], R_d)
+        rotation_spring(R_feet[f], R_d, K_f[3:6], tmp)
+        for k in range(3):
+            w_imp[f, 3 + k] = D_f[3 + k] * (nu_feet[f, 3 + k] - foot_angvel_d[f, k]) + tmp[k]
+            r[f, k] = p_feet[f, k] - x_c[k]
+    # the CoM wrench the QP must realize: b = w_ff,c - w_g - w_c_imp
+    for k in range(6):
+        b_qp[k] = ff[k] - w_g[k] - w_c_imp[k]
+
+
+@kernel
+def _torques(ff, f_grf, alpha, nu_feet, nu, D_stab, J_feet, q_joints, pose_idx, q_pose_ref, k_pose, d_pose,
+             tau_limit, tau, w_stabil):  # pragma: no cover
+    """Section IV-C and (15)/(23): stance-foot damping and the clipped joint torques; returns the
+    number of clipped joints.
+
+    The paper writes w_stabil = -D nu added to w in (23); with (23)'s "-J^T w" (the robot exerts -w
+    on the foot, cf. (24)) a damper must enter as +D nu, which is what we implement: the force the
+    robot applies to a moving stance foot is -D nu. ``D_stab`` is zero without stabilization; the
+    damping is ramped with the contact weight."""
+    nj = tau.shape[0]
+    for f in range(2):
+        for k in range(6):
+            w_stabil[f, k] = D_stab[k] * nu_feet[f, k] * alpha[f]
+    for j in range(nj):
+        s = ff[6 + j]
+        for f in range(2):
+            for k in range(6):
+                s -= (f_grf[f, k] + w_stabil[f, k]) * J_feet[f, k, 6 + j]
+        tau[j] = s
+    for i in range(pose_idx.shape[0]):
+        j = pose_idx[i]
+        tau[j] -= k_pose * (q_joints[j] - q_pose_ref[i]) + d_pose * nu[6 + j]
+    clipped = 0
+    for j in range(nj):
+        lim = tau_limit[j]
+        if tau[j] >= lim:
+            tau[j] = lim
+            clipped += 1
+        elif tau[j] <= -lim:
+            tau[j] = -lim
+            clipped += 1
+    return clipped

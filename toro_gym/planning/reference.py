@@ -205,6 +205,9 @@ class WalkingReference:
         self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+        self.revision = 0
+        """Incremented whenever the reference changes (:meth:`replan`, :meth:`relocate_stance_foot`):
+        samples taken at an older revision are stale."""
         # sampling scratch
         self._basis = np.zeros((3, 6))
         self._tmp = np.zeros((3, 6))
@@ -354,6 +357,7 @@ class WalkingReference:
             self._set_schedule()
             x0 = self.com_init
             self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+            self.revision += 1
             return True
         state = self._dcm.sample(t_now)
         x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
@@ -361,6 +365,7 @@ class WalkingReference:
         self._set_schedule()
         tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
         self._dcm = self._dcm.spliced(t_now, tail)
+        self.revision += 1
         return True
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
@@ -385,6 +390,7 @@ class WalkingReference:
             pose, target, cfg.step_height, cfg.swing_apex, horizontal_end=cfg.swing_horizontal_end
         )
         self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
+        self.revision += 1
         return True
 
     # ------------------------------------------------------------------ sampling
