@@ -73,6 +73,8 @@ def all_cores_figures(seconds: float, workers: int) -> dict[str, float]:
     try:
         envs.reset(seed=0)
         envs.action_space.seed(0)
+        for _ in range(10):  # warm-up: the workers load the compiled kernels on their first steps
+            envs.step(envs.action_space.sample())
         n = round(seconds / 0.02)
         t0 = time.perf_counter()
         for _ in range(n):
@@ -155,8 +157,12 @@ def env_figures(seconds: float = 10.0, workers: int | None = None) -> dict[str, 
         "env_sim_rtf_1proc_cpu": one["rtf_cpu"],
         "env_reset_s": one["reset_s"],
     }
+    # scaling: N workers against 1 worker through the same vector env, measured back to back (the
+    # machine's speed drifts by 20-30 % between minutes, more than the in-process figure's overhead)
+    one_worker = all_cores_figures(seconds, 1)["env_steps_per_s_all_cores"]
     figures.update(all_cores_figures(seconds, workers))
-    figures["env_scaling_all_cores"] = figures["env_steps_per_s_all_cores"] / figures["env_steps_per_s_1proc"]
+    figures["env_steps_per_s_1worker"] = one_worker
+    figures["env_scaling_all_cores"] = figures["env_steps_per_s_all_cores"] / one_worker
     figures.update(policy_rate_figures(seconds / 2))
     figures["load_avg_1min_before"] = load_before
     figures["load_avg_1min_after"] = os.getloadavg()[0]

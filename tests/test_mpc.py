@@ -185,6 +185,28 @@ def test_riccati_equals_condensed_least_squares(kw):
     assert np.all(u_riccati[~mpc.input_mask(contact)] == 0.0)
 
 
+def test_prepare_in_pieces_then_feedback_equals_solve():
+    """The real-time split: the state-independent preparation (in one go or in pieces) followed by
+    the feedback phase from x0 gives the full solve's plan, predictions and gains."""
+    rng = np.random.default_rng(8)
+    cfg = MomentumMPCConfig(horizon=11, dt=0.02)
+    x0, cop_ref, x_ref, p_feet, contact, u_bar = _walking_problem(cfg.horizon, cfg.dt, rng)
+    ref = MomentumMPC(cfg)
+    u_ref = ref.solve(x0, cop_ref, x_ref, p_feet, contact, u_bar)
+    for stages in (0, 1, 4, 11, 50):
+        ctrl = MomentumMPC(cfg)
+        pieces = ctrl.prepare_steps(cop_ref, x_ref, p_feet, contact, u_bar, stages_per_step=stages)
+        n_pieces = sum(1 for _ in pieces) + 1
+        assert n_pieces == (1 if stages == 0 else 1 + -(-cfg.horizon // stages))
+        u = ctrl.feedback(x0)
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ctrl.x_pred, ref.x_pred, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl.cop_pred, ref.cop_pred, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl.K, ref.K, rtol=0, atol=1e-9)
+    with pytest.raises(RuntimeError, match="before a complete prepare"):
+        MomentumMPC(cfg).feedback(x0)
+
+
 def test_linearize_once_keeps_a_foot_lifted_at_stage_0():
     """A foot in the air at stage 0 and on the ground later is still used where it is in contact."""
     rng = np.random.default_rng(11)

@@ -141,3 +141,35 @@ def test_kf_momentum_estimator_in_the_loop_tracks_the_kinematics():
     assert not metrics["fell"]
     np.testing.assert_allclose(loop.kf.x_hat[0:3], loop.dyn.x_c, atol=2e-3)
     np.testing.assert_allclose(loop.kf.x_hat[3:6], loop.dyn.h_g[0:3], atol=2.0)
+
+
+def test_read_state_matches_the_simulator_state():
+    """The compiled sensor path (encoders, ideal base estimator) against the bridge's conversion
+    of MuJoCo's qpos/qvel; a non-finite state is reported."""
+    cfg = default_config("flat", 2.0)
+    loop = ClosedLoop(cfg, seed=0)
+    for _ in range(600):
+        loop.tick()
+    mujoco.mj_forward(loop.model, loop.data)  # sensors at the current state (mj_step's lag one step)
+    q, v = np.zeros_like(loop.q), np.zeros_like(loop.v)
+    loop.bridge.mj_to_pin(loop.data.qpos, loop.data.qvel, q, v)
+    assert loop.read_state()
+    np.testing.assert_allclose(loop.q, q, atol=1e-12)
+    np.testing.assert_allclose(loop.v, v, atol=1e-12)
+    loop.data.qvel[3] = np.nan
+    assert not loop.read_state()
+
+
+def test_mpc_preparation_ahead_changes_nothing():
+    """Spreading each MPC solve's preparation over the ticks before it (the default) gives the same
+    closed loop, to rounding, as solving it all on the solve tick (what the env does)."""
+    cfg = default_config("flat", 3.0)
+    loops = [ClosedLoop(cfg, seed=0), ClosedLoop(cfg, seed=0)]
+    loops[1].prepare_ahead = False
+    for _ in range(1500):
+        for loop in loops:
+            loop.tick()
+    a, b = loops
+    assert a.mpc.solves == b.mpc.solves > 70
+    np.testing.assert_allclose(a.data.qpos, b.data.qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.wbc.out.tau, b.wbc.out.tau, rtol=0, atol=1e-6)

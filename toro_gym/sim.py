@@ -177,6 +177,10 @@ class ClosedLoop:
         """Wall time of the last tick's controller (everything but ``mj_step``), µs."""
         self.last_step_us = 0.0
         """Wall time of the last tick's ``mj_step``, µs."""
+        self.prepare_ahead = True
+        """Spread the state-independent part of each MPC solve over the ticks before it
+        (``MPCTracking.prepare_tick``; the results are identical either way). The env turns it off:
+        its actions change the MPC weights at every solve, which would void the preparation."""
         self.reset(seed)
 
     # ------------------------------------------------------------------ episode
@@ -287,6 +291,8 @@ class ClosedLoop:
                 mpc.plan(self.t, self.x_momentum, self.reference)
             mpc.apply(self.t, self.sample)
             out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d)
+            if self.prepare_ahead:
+                mpc.prepare_tick(self.tick_count, self.reference)
         d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
         d.ctrl[self.neck_ids] = self.neck_ref
         self.last_controller_us = (time.perf_counter_ns() - t0) * 1e-3

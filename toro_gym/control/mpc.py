@@ -46,6 +46,7 @@ seed's condensed least squares (:meth:`MomentumMPC.solve_condensed`, ``K_Y``, ``
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,11 +97,43 @@ def support_height(p_feet: np.ndarray, contact: np.ndarray) -> np.ndarray:
     ``p_feet`` (..., 2, 3), ``contact`` (..., 2) -> (...). The CoP is defined on the horizontal
     plane ``z = h``; in double support both soles are assumed at that height (on uneven ground
     the result is the point of zero horizontal moment on that plane)."""
-    contact = np.asarray(contact, dtype=bool)
-    n = contact.sum(axis=-1)
-    if np.any(n == 0):
+    shape, (p_feet, contact) = _flat_batch((p_feet, 2, float), (contact, 1, bool))
+    h = np.empty(len(p_feet))
+    _check_support(_support_height(p_feet, contact, h))
+    return h.reshape(shape)
+
+
+def _check_support(ok: bool) -> None:
+    if not ok:
         raise ValueError("contact: every stage needs at least one foot in contact (no flight phases)")
-    return (np.asarray(p_feet)[..., 2] * contact).sum(axis=-1) / n
+
+
+def _flat_batch(*specs: tuple) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """``(array, core ndim, dtype)`` triples -> the broadcast batch shape and each array broadcast to
+    it and flattened to ``(n, *core)``, contiguous: the layout the kernels take."""
+    arrays = [np.asarray(a, dtype=dt) for a, _, dt in specs]
+    shape = np.broadcast_shapes(*(a.shape[: a.ndim - k] for a, (_, k, _) in zip(arrays, specs)))
+    flat = []
+    for a, (_, k, _) in zip(arrays, specs):
+        core = a.shape[a.ndim - k :]
+        flat.append(np.ascontiguousarray(np.broadcast_to(a, shape + core).reshape(-1, *core)))
+    return shape, flat
+
+
+@kernel
+def _support_height(p_feet, contact, h):  # pragma: no cover
+    """:func:`support_height` over (n, 2, 3) / (n, 2) into ``h`` (n,); False if a stage has no contact."""
+    for i in range(p_feet.shape[0]):
+        n = 0
+        acc = 0.0
+        for f in range(2):
+            if contact[i, f]:
+                n += 1
+                acc += p_feet[i, f, 2]
+        if n == 0:
+            return False
+        h[i] = acc / n
+    return True
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -155,43 +188,73 @@ def momentum_rollout(
 
     ``x0`` (9,), ``u`` (N, 12), ``p_feet`` (N, 2, 3), ``dt`` s -> states ``x_0..x_N`` (N+1, 9).
     With constant forces ``c`` is quadratic in time, so ``k`` integrates in closed form."""
-    f_r, f_l = u[:, _F_R], u[:, _F_L]
-    f_sum = f_r + f_l
-    a = f_sum / mass + _gravity_vec(gravity)
-    m0 = (  # moment about the world origin
-        _cross(p_feet[:, RIGHT], f_r) + _cross(p_feet[:, LEFT], f_l) + u[:, _TAU_R] + u[:, _TAU_L]
-    )
+    u = np.ascontiguousarray(u, dtype=float)
     x = np.empty((len(u) + 1, N_X))
-    x[0] = x0
-    x[1:, 3:6] = mass * dt * a
-    x[:, 3:6] = np.cumsum(x[:, 3:6], axis=0)
-    l_start = x[:-1, 3:6]
-    x[1:, 0:3] = l_start * (dt / mass) + a * (0.5 * dt * dt)
-    x[:, 0:3] = np.cumsum(x[:, 0:3], axis=0)
-    c_int = x[:-1, 0:3] * dt + l_start * (0.5 * dt * dt / mass) + a * (dt**3 / 6.0)  # int c dt
-    x[1:, 6:9] = m0 * dt - _cross(c_int, f_sum)
-    x[:, 6:9] = np.cumsum(x[:, 6:9], axis=0)
+    _rollout(np.asarray(x0, dtype=float), u, np.ascontiguousarray(p_feet, dtype=float), dt, mass, gravity, x)
     return x
+
+
+@kernel
+def _rollout(x0, u, p_feet, dt, mass, gravity, x):  # pragma: no cover
+    """:func:`momentum_rollout` into ``x`` (N+1, 9): per stage, with ``F = F_R + F_L``,
+    ``a = F / m + g``: ``l += m a dt``, ``c += l dt / m + a dt^2 / 2`` and
+    ``k += (m_0 - (int c dt) x F)`` with ``m_0`` the moment of the wrenches about the world origin."""
+    for k in range(9):
+        x[0, k] = x0[k]
+    h2 = 0.5 * dt * dt
+    h3 = dt * dt * dt / 6.0
+    for i in range(u.shape[0]):
+        fs = np.empty(3)
+        a = np.empty(3)
+        for k in range(3):
+            fs[k] = u[i, k] + u[i, 6 + k]
+            a[k] = fs[k] / mass
+        a[2] -= gravity
+        pr = p_feet[i, RIGHT]
+        pl = p_feet[i, LEFT]
+        m0 = np.empty(3)  # p_R x F_R + p_L x F_L + tau_R + tau_L
+        m0[0] = pr[1] * u[i, 2] - pr[2] * u[i, 1] + pl[1] * u[i, 8] - pl[2] * u[i, 7] + u[i, 3] + u[i, 9]
+        m0[1] = pr[2] * u[i, 0] - pr[0] * u[i, 2] + pl[2] * u[i, 6] - pl[0] * u[i, 8] + u[i, 4] + u[i, 10]
+        m0[2] = pr[0] * u[i, 1] - pr[1] * u[i, 0] + pl[0] * u[i, 7] - pl[1] * u[i, 6] + u[i, 5] + u[i, 11]
+        ci = np.empty(3)  # int c dt over the stage
+        for k in range(3):
+            c0 = x[i, k]
+            l0 = x[i, 3 + k]
+            x[i + 1, 3 + k] = l0 + mass * dt * a[k]
+            x[i + 1, k] = c0 + l0 * (dt / mass) + a[k] * h2
+            ci[k] = c0 * dt + l0 * (h2 / mass) + a[k] * h3
+        x[i + 1, 6] = x[i, 6] + m0[0] * dt - (ci[1] * fs[2] - ci[2] * fs[1])
+        x[i + 1, 7] = x[i, 7] + m0[1] * dt - (ci[2] * fs[0] - ci[0] * fs[2])
+        x[i + 1, 8] = x[i, 8] + m0[2] * dt - (ci[0] * fs[1] - ci[1] * fs[0])
 
 
 def cop_nonlinear(c: np.ndarray, u: np.ndarray, p_feet: np.ndarray, h: np.ndarray | float) -> np.ndarray:
     """CoP (..., 2) on the plane ``z = h`` from CoM ``c`` (..., 3) and wrenches ``u`` (..., 12) at
     ``p_feet`` (..., 2, 3): the seed's expression with ``k_dot`` computed from the wrenches."""
-    f_r, f_l = u[..., _F_R], u[..., _F_L]
-    r_r, r_l = p_feet[..., RIGHT, :] - c, p_feet[..., LEFT, :] - c
-    kdot_x = (
-        r_r[..., 1] * f_r[..., 2] - r_r[..., 2] * f_r[..., 1] + u[..., _TAU_R.start]
-        + r_l[..., 1] * f_l[..., 2] - r_l[..., 2] * f_l[..., 1] + u[..., _TAU_L.start]
-    )
-    kdot_y = (
-        r_r[..., 2] * f_r[..., 0] - r_r[..., 0] * f_r[..., 2] + u[..., _TAU_R.start + 1]
-        + r_l[..., 2] * f_l[..., 0] - r_l[..., 0] * f_l[..., 2] + u[..., _TAU_L.start + 1]
-    )
-    f_sum = f_r + f_l
-    lever = c[..., 2] - h
-    x_cop = c[..., 0] - (lever * f_sum[..., 0] + kdot_y) / f_sum[..., 2]
-    y_cop = c[..., 1] - (lever * f_sum[..., 1] - kdot_x) / f_sum[..., 2]
-    return np.stack([x_cop, y_cop], axis=-1)
+    shape, (c, u, p_feet, h) = _flat_batch((c, 1, float), (u, 1, float), (p_feet, 2, float), (h, 0, float))
+    out = np.empty((len(c), N_Y))
+    _cop(c, u, p_feet, h, out)
+    return out.reshape(*shape, N_Y)
+
+
+@kernel
+def _cop(c, u, p_feet, h, out):  # pragma: no cover
+    """:func:`cop_nonlinear` over (n, ...) arrays into ``out`` (n, 2)."""
+    for i in range(c.shape[0]):
+        kx = 0.0
+        ky = 0.0
+        for f, j in ((RIGHT, 0), (LEFT, 6)):
+            r0 = p_feet[i, f, 0] - c[i, 0]
+            r1 = p_feet[i, f, 1] - c[i, 1]
+            r2 = p_feet[i, f, 2] - c[i, 2]
+            kx += r1 * u[i, j + 2] - r2 * u[i, j + 1] + u[i, j + 3]
+            ky += r2 * u[i, j] - r0 * u[i, j + 2] + u[i, j + 4]
+        fx = u[i, 0] + u[i, 6]
+        fy = u[i, 1] + u[i, 7]
+        fz = u[i, 2] + u[i, 8]
+        lever = c[i, 2] - h[i]
+        out[i, 0] = c[i, 0] - (lever * fx + ky) / fz
+        out[i, 1] = c[i, 1] - (lever * fy - kx) / fz
 
 
 def wrenches_for_cop(
@@ -202,23 +265,52 @@ def wrenches_for_cop(
 
     The force is split between the feet in contact by projecting the CoP on the segment between
     the sole centres; ankle torques, shared in the same ratio, place the CoP exactly."""
-    force = np.asarray(force, dtype=float)
-    cop = np.asarray(cop, dtype=float)
-    p_feet = np.asarray(p_feet, dtype=float)
-    contact = np.asarray(contact, dtype=bool)
-    shape = np.broadcast_shapes(force.shape[:-1], cop.shape[:-1], p_feet.shape[:-2], contact.shape[:-1])
-    d = p_feet[..., RIGHT, :2] - p_feet[..., LEFT, :2]
-    t = np.einsum("...i,...i", cop - p_feet[..., LEFT, :2], d)
-    t = t / np.maximum(np.einsum("...i,...i", d, d), 1e-12)
-    w_right = np.where(contact[..., LEFT], np.where(contact[..., RIGHT], np.clip(t, 0.0, 1.0), 0.0), 1.0)
-    w = np.stack([1.0 - w_right, w_right], axis=-1)  # (..., 2), LEFT, RIGHT
-    h = np.broadcast_to(support_height(p_feet, contact), shape)
-    r = np.concatenate([np.broadcast_to(cop, (*shape, 2)), h[..., None]], axis=-1)
-    tau_total = -_cross(np.einsum("...i,...ij->...j", w, p_feet) - r, force)
-    wrenches = np.empty((*shape, 2, 6))
-    wrenches[..., :3] = w[..., None] * force[..., None, :]
-    wrenches[..., 3:] = w[..., None] * tau_total[..., None, :]
-    return wrenches_to_u(wrenches)
+    shape, (force, cop, p_feet, contact) = _flat_batch(
+        (force, 1, float), (cop, 1, float), (p_feet, 2, float), (contact, 1, bool)
+    )
+    u = np.empty((len(force), N_U))
+    _check_support(_wrenches_for_cop(force, cop, p_feet, contact, u))
+    return u.reshape(*shape, N_U)
+
+
+@kernel
+def _wrenches_for_cop(force, cop, p_feet, contact, u):  # pragma: no cover
+    """:func:`wrenches_for_cop` over (n, ...) arrays into ``u`` (n, 12); False on a stage without
+    contact. The right foot's share is the CoP's projection on the segment L -> R, clipped to [0, 1]
+    (1 / 0 when only the right / left foot is in contact); the torque is ``-(p_w - r) x F`` about the
+    CoP ``r = (cop, h)`` with ``p_w`` the share-weighted sole centre."""
+    for i in range(force.shape[0]):
+        n = 0
+        acc = 0.0
+        for f in range(2):
+            if contact[i, f]:
+                n += 1
+                acc += p_feet[i, f, 2]
+        if n == 0:
+            return False
+        h = acc / n
+        pl = p_feet[i, LEFT]
+        pr = p_feet[i, RIGHT]
+        d0, d1 = pr[0] - pl[0], pr[1] - pl[1]
+        t = ((cop[i, 0] - pl[0]) * d0 + (cop[i, 1] - pl[1]) * d1) / max(d0 * d0 + d1 * d1, 1e-12)
+        if not contact[i, LEFT]:
+            w_r = 1.0
+        elif not contact[i, RIGHT]:
+            w_r = 0.0
+        else:
+            w_r = min(max(t, 0.0), 1.0)
+        w_l = 1.0 - w_r
+        q0 = w_l * pl[0] + w_r * pr[0] - cop[i, 0]
+        q1 = w_l * pl[1] + w_r * pr[1] - cop[i, 1]
+        q2 = w_l * pl[2] + w_r * pr[2] - h
+        F0, F1, F2 = force[i, 0], force[i, 1], force[i, 2]
+        t0 = -(q1 * F2 - q2 * F1)
+        t1 = -(q2 * F0 - q0 * F2)
+        t2 = -(q0 * F1 - q1 * F0)
+        for j, w in ((0, w_r), (6, w_l)):  # seed order: right foot first
+            u[i, j], u[i, j + 1], u[i, j + 2] = w * F0, w * F1, w * F2
+            u[i, j + 3], u[i, j + 4], u[i, j + 5] = w * t0, w * t1, w * t2
+    return True
 
 
 def nominal_wrenches(
@@ -248,8 +340,13 @@ def reference_wrenches(
     force = np.empty_like(l_ref)
     force[1:] = (l_ref[1:] - l_ref[:-1]) / dt
     force[0] = force[1] if len(force) > 1 else 0.0
-    force -= mass * _gravity_vec(gravity)
-    return wrenches_for_cop(force, cop_ref, p_feet, contact)
+    force[:, 2] += mass * gravity
+    u = np.empty((len(force), N_U))
+    _check_support(_wrenches_for_cop(
+        force, np.ascontiguousarray(cop_ref, dtype=float), np.ascontiguousarray(p_feet, dtype=float),
+        np.ascontiguousarray(contact, dtype=bool), u,
+    ))
+    return u
 
 
 def _linearize_masked(
@@ -264,37 +361,79 @@ def _linearize_masked(
     docstring for the entries. The nominal wrench of a foot out of contact is taken as zero, and with
     ``mask_inputs`` its columns of ``B`` and ``D`` are zeroed too."""
     n = len(x_bar)
-    mask = input_mask(contact)
-    u_bar = np.where(mask, u_bar, 0.0)
-    h = support_height(p_feet, contact)
-    f_sum = u_bar[:, _F_R] + u_bar[:, _F_L]
-    s = f_sum[:, 2]
-    if np.any(s <= 0.0):
-        raise ValueError("u_bar: the nominal total normal force must be positive at every stage")
-    y_bar = cop_nonlinear(x_bar[:, 0:3], u_bar, p_feet, h)
-
     A = np.zeros((n, N_X, N_X))
-    A[:, 0:3, 3:6] = np.eye(3) / mass
-    A[:, 6:9, 0:3] = skew(f_sum)
     B = np.zeros((n, N_X, N_U))
-    D = np.zeros((n, N_Y, N_U))
-    for foot, (f, tau) in ((RIGHT, (_F_R, _TAU_R)), (LEFT, (_F_L, _TAU_L))):
-        p = p_feet[:, foot]
-        B[:, 3:6, f] = np.eye(3)
-        B[:, 6:9, f] = skew(p - x_bar[:, 0:3])
-        B[:, 6:9, tau] = np.eye(3)
-        lever = (h - p[:, 2]) / s
-        D[:, 0, f.start + 0] = lever
-        D[:, 1, f.start + 1] = lever
-        D[:, 0, f.start + 2] = (p[:, 0] - y_bar[:, 0]) / s
-        D[:, 1, f.start + 2] = (p[:, 1] - y_bar[:, 1]) / s
-        D[:, 0, tau.start + 1] = -1.0 / s
-        D[:, 1, tau.start + 0] = 1.0 / s
-    if mask_inputs:
-        B *= mask[:, None, :]
-        D *= mask[:, None, :]
     C = np.zeros((n, N_Y, N_X))  # exactly zero, see the module docstring
+    D = np.zeros((n, N_Y, N_U))
+    status = _linearize(
+        np.ascontiguousarray(x_bar, dtype=float), np.ascontiguousarray(u_bar, dtype=float),
+        np.ascontiguousarray(p_feet, dtype=float), np.ascontiguousarray(contact, dtype=bool),
+        mass, mask_inputs, A, B, D,
+    )
+    _check_support(status != 1)
+    if status == 2:
+        raise ValueError("u_bar: the nominal total normal force must be positive at every stage")
     return A, B, C, D
+
+
+@kernel
+def _linearize(x_bar, u_bar, p_feet, contact, mass, mask_inputs, A, B, D):  # pragma: no cover
+    """:func:`_linearize_masked` into zeroed ``A``, ``B``, ``D``; returns 0, or 1 for a stage without
+    contact, 2 for a non-positive nominal normal force."""
+    for i in range(x_bar.shape[0]):
+        n = 0
+        acc = 0.0
+        for f in range(2):
+            if contact[i, f]:
+                n += 1
+                acc += p_feet[i, f, 2]
+        if n == 0:
+            return 1
+        h = acc / n
+        ub = np.empty(12)  # the swing foot's nominal wrench is zero
+        for j in range(12):
+            ub[j] = u_bar[i, j] if contact[i, RIGHT if j < 6 else LEFT] else 0.0
+        fx, fy, fz = ub[0] + ub[6], ub[1] + ub[7], ub[2] + ub[8]
+        if fz <= 0.0:
+            return 2
+        # nominal CoP (the same expression as _cop)
+        kx = 0.0
+        ky = 0.0
+        for f, j in ((RIGHT, 0), (LEFT, 6)):
+            r0 = p_feet[i, f, 0] - x_bar[i, 0]
+            r1 = p_feet[i, f, 1] - x_bar[i, 1]
+            r2 = p_feet[i, f, 2] - x_bar[i, 2]
+            kx += r1 * ub[j + 2] - r2 * ub[j + 1] + ub[j + 3]
+            ky += r2 * ub[j] - r0 * ub[j + 2] + ub[j + 4]
+        lever = x_bar[i, 2] - h
+        y0 = x_bar[i, 0] - (lever * fx + ky) / fz
+        y1 = x_bar[i, 1] - (lever * fy - kx) / fz
+        for k in range(3):
+            A[i, k, 3 + k] = 1.0 / mass
+        # A[6:9, 0:3] = skew(F)
+        A[i, 6, 1], A[i, 6, 2] = -fz, fy
+        A[i, 7, 0], A[i, 7, 2] = fz, -fx
+        A[i, 8, 0], A[i, 8, 1] = -fy, fx
+        for f, j in ((RIGHT, 0), (LEFT, 6)):
+            if mask_inputs and not contact[i, f]:
+                continue
+            p = p_feet[i, f]
+            r0, r1, r2 = p[0] - x_bar[i, 0], p[1] - x_bar[i, 1], p[2] - x_bar[i, 2]
+            for k in range(3):
+                B[i, 3 + k, j + k] = 1.0
+                B[i, 6 + k, j + 3 + k] = 1.0
+            # B[6:9, f] = skew(p - c)
+            B[i, 6, j + 1], B[i, 6, j + 2] = -r2, r1
+            B[i, 7, j], B[i, 7, j + 2] = r2, -r0
+            B[i, 8, j], B[i, 8, j + 1] = -r1, r0
+            lev = (h - p[2]) / fz
+            D[i, 0, j] = lev
+            D[i, 1, j + 1] = lev
+            D[i, 0, j + 2] = (p[0] - y0) / fz
+            D[i, 1, j + 2] = (p[1] - y1) / fz
+            D[i, 0, j + 4] = -1.0 / fz
+            D[i, 1, j + 3] = 1.0 / fz
+    return 0
 
 
 def linearize(
@@ -323,18 +462,56 @@ def discretize(
     n, m = B.shape[-2], B.shape[-1]
     if method == "first_order":
         return np.eye(n) + A * dt, B * dt
-    A2 = A @ A
-    if not np.any(A2 @ A):
-        # the momentum model's A is nilpotent (A^3 = 0: c <- l <- nothing, k <- c), so the block
-        # exponential's series ends after the cubic term: exact, and ~20x cheaper than expm
-        A_k = np.eye(n) + A * dt + A2 * (dt * dt / 2)
-        B_k = (B * dt + A @ B * (dt * dt / 2) + A2 @ B * (dt**3 / 6))
+    A_k = np.empty(A.shape)
+    B_k = np.empty(B.shape)
+    # the momentum model's A is nilpotent (A^3 = 0: c <- l <- nothing, k <- c), so the block
+    # exponential's series ends after the cubic term: exact, and ~20x cheaper than expm
+    A_flat = np.ascontiguousarray(A, dtype=float).reshape(-1, n, n)
+    B_flat = np.ascontiguousarray(B, dtype=float).reshape(-1, n, m)
+    if _discretize_nilpotent(A_flat, B_flat, dt, A_k.reshape(-1, n, n), B_k.reshape(-1, n, m)):
         return A_k, B_k
     Z = np.zeros((*A.shape[:-2], n + m, n + m))
     Z[..., :n, :n] = A * dt
     Z[..., :n, n:] = B * dt
     E = scipy.linalg.expm(Z)
     return E[..., :n, :n], E[..., :n, n:]
+
+
+@kernel
+def _discretize_nilpotent(A, B, dt, A_k, B_k):  # pragma: no cover
+    """``A_k = I + A dt + A^2 dt^2 / 2``, ``B_k = (I dt + A dt^2 / 2 + A^2 dt^3 / 6) B`` over stacked
+    (n, 9, 9) / (n, 9, m): the exact block exponential when ``A^3 = 0``; returns False (and leaves the
+    outputs partly written) as soon as a stage's ``A^3`` is not zero."""
+    n = A.shape[1]
+    m = B.shape[2]
+    A2 = np.empty((n, n))
+    S = np.empty((n, n))
+    for i in range(A.shape[0]):
+        for r in range(n):
+            for c in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += A[i, r, k] * A[i, k, c]
+                A2[r, c] = acc
+        for r in range(n):
+            for c in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += A2[r, k] * A[i, k, c]
+                if acc != 0.0:
+                    return False
+        for r in range(n):
+            for c in range(n):
+                eye = 1.0 if r == c else 0.0
+                A_k[i, r, c] = eye + A[i, r, c] * dt + A2[r, c] * (dt * dt / 2)
+                S[r, c] = eye * dt + A[i, r, c] * (dt * dt / 2) + A2[r, c] * (dt * dt * dt / 6)
+        for r in range(n):
+            for c in range(m):
+                acc = 0.0
+                for k in range(n):
+                    acc += S[r, k] * B[i, k, c]
+                B_k[i, r, c] = acc
+    return True
 
 
 @dataclass(frozen=True)
@@ -400,10 +577,12 @@ class _Problem:
     D: np.ndarray  # (N, 2, 12)
     u_bar: np.ndarray  # (N, 12), swing-foot inputs zero
     mask: np.ndarray  # (N, 12) active inputs
-    x_free: np.ndarray  # (N+1, 9) f~(x0, u_bar)
-    y_free: np.ndarray  # (N, 2) f(x0, u_bar)
     cop_ref: np.ndarray  # (N, 2)
     x_ref: np.ndarray  # (N, 9)
+    p_feet: np.ndarray  # (N, 2, 3)
+    h: np.ndarray  # (N,) support heights
+    x_free: np.ndarray  # (N+1, 9) f~(x0, u_bar), by _free_response
+    y_free: np.ndarray  # (N, 2) f(x0, u_bar)
 
 
 class MomentumMPC:
@@ -411,22 +590,23 @@ class MomentumMPC:
 
     ``solve`` returns the planned inputs (N, 12); after it, ``x_pred`` (N+1, 9) and ``cop_pred``
     (N, 2) hold the linear prediction and ``K`` (N, 12, 9) the Riccati feedback gains
-    (``u_i = u_plan_i + K_i (x_i - x_pred_i)``); these are buffers overwritten by the next solve."""
+    (``u_i = u_plan_i + K_i (x_i - x_pred_i)``); these are buffers overwritten by the next solve.
+    ``solve`` = :meth:`prepare` (state-independent) + :meth:`feedback` (from ``x0``)."""
 
     def __init__(self, config: MomentumMPCConfig | None = None) -> None:
         self.config = config or MomentumMPCConfig()
         cfg = self.config
         n = cfg.horizon
         self._mult = dict.fromkeys(WEIGHT_GROUPS, 1.0)
-        # stage variable xi = [du (12), dx (9), 1]; value function on s = [dx, 1]
-        self._W = np.zeros((n, 22, 22))
-        self._M = np.zeros((n, 10, 22))
-        self._M[:, 9, 21] = 1.0
-        self._Kfull = np.zeros((n, N_U, 10))
-        self._J_y = np.zeros((n, N_Y, 22))
-        self._J_x = np.zeros((n, N_X, 22))
-        self._xi = np.zeros((n, 22))
-        self._xi[:, 21] = 1.0
+        self._weight_arrays()
+        # Riccati data of the last prepare (see _riccati_quadratic)
+        self._J_y = np.zeros((n, N_Y, N_U + N_X))
+        self._L = np.zeros((n, N_U, N_U))
+        self._Kfb = np.zeros((n, N_U, N_X))
+        self._G_xu = np.zeros((n, N_X, N_U))
+        self._du = np.zeros((n, N_U))
+        self._P = np.zeros((N_X, N_X))
+        self._pr: _Problem | None = None
         self.x_pred = np.zeros((n + 1, N_X))
         self.cop_pred = np.zeros((n, N_Y))
 
@@ -450,6 +630,20 @@ class MomentumMPC:
         if effort is not None:
             check_range("MomentumMPC.set_weights", "effort", effort, 0.0, 1e6, lo_open=True)
             self._mult["effort"] = float(effort)
+        self._weight_arrays()
+
+    def _weight_arrays(self) -> None:
+        """The solve's weights from the multipliers: ``q_y``, diag(Q_x) (9,), diag(R) (12,)."""
+        w = self.weights
+        self._qy = w["cop"]
+        self._qx_diag = np.repeat([w["com"], w["linmom"], w["angmom"]], 3)
+        rho = self.config.torque_effort_ratio
+        self._r_diag = w["effort"] * np.tile([1.0, 1.0, 1.0, rho, rho, rho], 2)
+
+    @property
+    def multipliers(self) -> tuple[float, ...]:
+        """The weight-group multipliers, in ``WEIGHT_GROUPS`` order."""
+        return tuple(self._mult.values())
 
     @property
     def weights(self) -> dict[str, float]:
@@ -476,32 +670,31 @@ class MomentumMPC:
         return np.diag(self._r())
 
     def _q_x(self) -> np.ndarray:
-        w = self.weights
-        return np.repeat([w["com"], w["linmom"], w["angmom"]], 3)
+        return self._qx_diag
 
     def _r(self) -> np.ndarray:
-        rho = self.config.torque_effort_ratio
-        return self.weights["effort"] * np.tile([1.0, 1.0, 1.0, rho, rho, rho], 2)
+        return self._r_diag
 
     # ---- problem set-up ----------------------------------------------------------------------
-    def _prepare(
+    def _stage_data(
         self,
-        x0: np.ndarray,
         cop_ref: np.ndarray,
         x_ref: np.ndarray,
         p_feet: np.ndarray,
         contact: np.ndarray,
         u_bar: np.ndarray | None,
+        x_lin: np.ndarray | None,
     ) -> _Problem:
+        """The horizon's models and references (everything but the free response from ``x0``);
+        ``x_lin`` is the linearization state of ``linearize_once``."""
         cfg = self.config
         n = cfg.horizon
-        x0 = np.asarray(x0, dtype=float)
-        cop_ref = np.asarray(cop_ref, dtype=float)
-        x_ref = np.asarray(x_ref, dtype=float)
-        p_feet = np.asarray(p_feet, dtype=float)
-        contact = np.asarray(contact, dtype=bool)
+        cop_ref = np.ascontiguousarray(cop_ref, dtype=float)
+        x_ref = np.ascontiguousarray(x_ref, dtype=float)
+        p_feet = np.ascontiguousarray(p_feet, dtype=float)
+        contact = np.ascontiguousarray(contact, dtype=bool)
         for name, arr, shape in (
-            ("x0", x0, (N_X,)), ("cop_ref", cop_ref, (n, N_Y)), ("x_ref", x_ref, (n, N_X)),
+            ("cop_ref", cop_ref, (n, N_Y)), ("x_ref", x_ref, (n, N_X)),
             ("p_feet", p_feet, (n, 2, 3)), ("contact", contact, (n, 2)),
         ):
             if arr.shape != shape:
@@ -509,15 +702,17 @@ class MomentumMPC:
         if u_bar is None:
             u_bar = reference_wrenches(x_ref, cop_ref, p_feet, contact, cfg.dt, cfg.mass, cfg.gravity)
         else:
-            u_bar = np.asarray(u_bar, dtype=float)
+            u_bar = np.ascontiguousarray(u_bar, dtype=float)
             if u_bar.shape != (n, N_U):
                 raise ValueError(f"MomentumMPC.solve: u_bar has shape {u_bar.shape}, expected {(n, N_U)}")
         mask = input_mask(contact)
         u_bar = np.where(mask, u_bar, 0.0)
 
         if cfg.linearize_once:
+            if x_lin is None:
+                raise ValueError("MomentumMPC.prepare: linearize_once needs x_lin (the current state)")
             A, B, C, D = _linearize_masked(
-                x0[None], u_bar[:1], p_feet[:1], contact[:1], cfg.mass, mask_inputs=False
+                self._check_x0(x_lin)[None], u_bar[:1], p_feet[:1], contact[:1], cfg.mass, mask_inputs=False
             )
             A_k, B_k = discretize(A[0], B[0], cfg.dt, cfg.discretization)
             A_k = np.broadcast_to(A_k, (n, N_X, N_X))
@@ -527,10 +722,29 @@ class MomentumMPC:
         else:
             A, B, C, D = _linearize_masked(x_ref, u_bar, p_feet, contact, cfg.mass)
             A_k, B_k = discretize(A, B, cfg.dt, cfg.discretization)
+        h = np.empty(n)
+        _check_support(_support_height(p_feet, contact, h))
+        return _Problem(A_k, B_k, C, D, u_bar, mask, cop_ref, x_ref, p_feet, h,
+                        np.empty((n + 1, N_X)), np.empty((n, N_Y)))
 
-        x_free = momentum_rollout(x0, u_bar, p_feet, cfg.dt, cfg.mass, cfg.gravity)
-        y_free = cop_nonlinear(x_free[1:, 0:3], u_bar, p_feet, support_height(p_feet, contact))
-        return _Problem(A_k, B_k, C, D, u_bar, mask, x_free, y_free, cop_ref, x_ref)
+    @staticmethod
+    def _check_x0(x0: np.ndarray) -> np.ndarray:
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        if x0.shape != (N_X,):
+            raise ValueError(f"MomentumMPC.solve: x0 has shape {x0.shape}, expected {(N_X,)}")
+        return x0
+
+    def _free_response(self, pr: _Problem, x0: np.ndarray) -> None:
+        """The seed's nonlinear correction: ``x_free = f~(x0, u_bar)``, ``y_free`` its CoPs."""
+        cfg = self.config
+        _rollout(x0, pr.u_bar, pr.p_feet, cfg.dt, cfg.mass, cfg.gravity, pr.x_free)
+        _cop(np.ascontiguousarray(pr.x_free[1:, 0:3]), pr.u_bar, pr.p_feet, pr.h, pr.y_free)
+
+    def _prepare(self, x0, cop_ref, x_ref, p_feet, contact, u_bar) -> _Problem:
+        x0 = self._check_x0(x0)
+        pr = self._stage_data(cop_ref, x_ref, p_feet, contact, u_bar, x0)
+        self._free_response(pr, x0)
+        return pr
 
     # ---- Riccati -----------------------------------------------------------------------------
     def solve(
@@ -542,42 +756,82 @@ class MomentumMPC:
         contact: np.ndarray,
         u_bar: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Plan the inputs ``u`` (N, 12) (absolute wrenches, zero for feet out of contact).
+        """Plan the inputs ``u`` (N, 12) (absolute wrenches, zero for feet out of contact):
+        :meth:`prepare` then :meth:`feedback`.
 
         ``x0`` (9,) current state; ``cop_ref`` (N, 2) m; ``x_ref`` (N, 9); ``p_feet`` (N, 2, 3) sole
         centres, world, LEFT=0/RIGHT=1; ``contact`` (N, 2) bool; ``u_bar`` (N, 12) nominal inputs
         (default: :func:`reference_wrenches`). Timing: see the module docstring."""
-        pr = self._prepare(x0, cop_ref, x_ref, p_feet, contact, u_bar)
-        J_y, J_x, W, M, Kfull = self._J_y, self._J_x, self._W, self._M, self._Kfull
-        q_y = self.weights["cop"]
-        q_x = self._q_x()
+        self.prepare(cop_ref, x_ref, p_feet, contact, u_bar, x_lin=x0)
+        return self.feedback(x0)
 
-        # stage cost 1/2 xi' W xi, xi = [du, dx, 1]: residuals r_y = J_y xi, r_x = J_x xi
-        np.matmul(pr.C, pr.B, out=J_y[:, :, 0:12])
-        J_y[:, :, 0:12] += pr.D
-        np.matmul(pr.C, pr.A, out=J_y[:, :, 12:21])
-        J_y[:, :, 21] = pr.y_free - pr.cop_ref
-        J_x[:, :, 0:12] = pr.B
-        J_x[:, :, 12:21] = pr.A
-        J_x[:, :, 21] = pr.x_free[1:] - pr.x_ref
-        np.matmul(J_y.transpose(0, 2, 1), J_y, out=W)
-        W *= q_y
-        W += np.matmul(J_x.transpose(0, 2, 1), J_x * q_x[:, None])
-        r = self._r()
-        W[:, np.arange(12), np.arange(12)] += r
-        # value-function map [dx_{i+1}, 1] = M xi
-        M[:, 0:9, 0:12] = pr.B
-        M[:, 0:9, 12:21] = pr.A
+    def prepare(
+        self,
+        cop_ref: np.ndarray,
+        x_ref: np.ndarray,
+        p_feet: np.ndarray,
+        contact: np.ndarray,
+        u_bar: np.ndarray | None = None,
+        x_lin: np.ndarray | None = None,
+    ) -> None:
+        """Preparation phase (real-time iteration, Diehl et al.): the part of the solve that does not
+        depend on the measured state. The stage models are linearized along the reference, so the
+        Hessians, the Riccati matrices and the feedback gains are known before ``x0`` is; only the
+        free response and the affine terms of the recursion wait for it (:meth:`feedback`, ~10x
+        cheaper). Arrays as in :meth:`solve`; ``x_lin`` = ``x0`` is needed with ``linearize_once``.
+        :meth:`prepare_steps` is the same work in pieces."""
+        for _ in self.prepare_steps(cop_ref, x_ref, p_feet, contact, u_bar, x_lin, stages_per_step=0):
+            pass
 
-        if not _riccati(W, M, Kfull, self._xi):
-            raise np.linalg.LinAlgError("MomentumMPC: a stage Hessian is not positive definite")
-        xi = self._xi  # rows xi_i = [du_i, dx_i, 1]; dx_0 = 0
-        self.x_pred[0] = pr.x_free[0]
-        self.x_pred[1:] = pr.x_free[1:] + np.einsum("ijk,ik->ij", M[:, 0:9], xi)
-        self.cop_pred[:] = pr.cop_ref + np.einsum("ijk,ik->ij", J_y, xi)
-        self.K = Kfull[:, :, 0:9]
-        du = xi[:, 0:12]
-        return np.where(pr.mask, pr.u_bar + du, 0.0)
+    def prepare_steps(
+        self,
+        cop_ref: np.ndarray,
+        x_ref: np.ndarray,
+        p_feet: np.ndarray,
+        contact: np.ndarray,
+        u_bar: np.ndarray | None = None,
+        x_lin: np.ndarray | None = None,
+        stages_per_step: int = 5,
+    ) -> Iterator[None]:
+        """:meth:`prepare` as a generator that yields after the stage models and after every
+        ``stages_per_step`` stages of the backward recursion (0: no pauses), so that a real-time loop
+        can spread it over several ticks. The preparation is complete (and :meth:`feedback` usable)
+        when the generator is exhausted."""
+        self._pr = None
+        pr = self._stage_data(cop_ref, x_ref, p_feet, contact, u_bar, x_lin)
+        if stages_per_step:
+            yield
+        n = self.config.horizon
+        P = self._P
+        P[:] = 0.0
+        hi = n
+        while hi > 0:
+            lo = max(0, hi - stages_per_step) if stages_per_step else 0
+            if not _riccati_quadratic(pr.A, pr.B, pr.C, pr.D, self._qy, self._qx_diag, self._r_diag,
+                                      hi, lo, P, self._J_y, self._L, self._Kfb, self._G_xu):
+                raise np.linalg.LinAlgError("MomentumMPC: a stage Hessian is not positive definite")
+            hi = lo
+            if hi > 0:
+                yield
+        self._pr = pr
+
+    def feedback(self, x0: np.ndarray) -> np.ndarray:
+        """Feedback phase: the inputs (N, 12) from the state ``x0`` (9,) for the last :meth:`prepare`;
+        also sets ``x_pred``, ``cop_pred`` and ``K``."""
+        pr = self._pr
+        if pr is None:
+            raise RuntimeError("MomentumMPC.feedback called before a complete prepare")
+        x0 = self._check_x0(x0)
+        self._free_response(pr, x0)
+        _riccati_affine(pr.A, pr.B, self._J_y, self._qy, self._qx_diag, self._L, self._Kfb, self._G_xu,
+                        pr.y_free - pr.cop_ref, pr.x_free[1:] - pr.x_ref, pr.x_free, pr.y_free,
+                        self._du, self.x_pred, self.cop_pred)
+        return np.where(pr.mask, pr.u_bar + self._du, 0.0)
+
+    @property
+    def K(self) -> np.ndarray:
+        """(N, 12, 9) Riccati feedback gains of the last :meth:`prepare`."""
+        return self._Kfb
 
     # ---- the seed's condensed least squares ----------------------------------------------------
     def solve_condensed(
@@ -621,79 +875,151 @@ class MomentumMPC:
 
 
 @kernel
-def _riccati(W, M, Kfull, xi):  # pragma: no cover
-    """Backward Riccati recursion and forward pass of :meth:`MomentumMPC.solve`.
+def _riccati_quadratic(A, B, C, D, q_y, q_x, r, hi, lo, P, J_y, L, Kfb, G_xu):  # pragma: no cover
+    """Quadratic part of the Riccati recursion of :meth:`MomentumMPC.solve`.
 
-    Stage ``i`` has the variable ``xi_i = [du_i (12), dx_i (9), 1]``, cost ``1/2 xi' W_i xi`` and
-    the map ``[dx_{i+1}, 1] = M_i xi_i``; the value function is ``1/2 s' P s`` on ``s = [dx, 1]``
-    (``P_N = 0``). Backward: ``G = W_i + M_i' P M_i``, ``du_i = -G_uu^-1 G_us s`` (Cholesky),
-    ``P <- G_ss - G_su G_uu^-1 G_us``. Forward from ``dx_0 = 0``. Fills ``Kfull`` (N, 12, 10) with
-    the affine gains and ``xi`` (N, 22); returns False if a ``G_uu`` is not positive definite."""
-    n = W.shape[0]
-    P = np.zeros((10, 10))
-    PM = np.empty((10, 22))
-    G = np.empty((22, 22))
-    L = np.empty((12, 12))
-    for i in range(n - 1, -1, -1):
-        Mi = M[i]
-        for r in range(10):
-            for c in range(22):
-                acc = 0.0
-                for k in range(10):
-                    acc += P[r, k] * Mi[k, c]
-                PM[r, c] = acc
-        for r in range(22):
-            for c in range(r, 22):
-                acc = W[i, r, c]
-                for k in range(10):
-                    acc += Mi[k, r] * PM[k, c]
-                G[r, c] = acc
-                G[c, r] = acc
-        # Cholesky G_uu = L L'
-        for r in range(12):
-            for c in range(r + 1):
-                acc = G[r, c]
+    Stage ``i`` has the variable ``z = [du (12), dx (9)]``, the map ``dx_{i+1} = [B A] z``, and the
+    cost ``1/2 q_y |J_y z + y_res|^2 + 1/2 |[B A] z + x_res|^2_{Q_x} + 1/2 |du|^2_R`` with
+    ``J_y = [C B + D, C A]`` (the residuals enter only the affine part, :func:`_riccati_affine`).
+    With ``P`` the value function's Hessian on ``dx`` (``P_N = 0``):
+    ``G = W + [B A]' P [B A]``, ``W = q_y J_y' J_y + [B A]' Q_x [B A] + diag(R, 0)``,
+    ``G_uu = L L'`` (Cholesky), ``Kfb = -G_uu^-1 G_ux``, ``P <- G_xx + G_xu Kfb``.
+    Runs stages ``hi - 1`` down to ``lo`` with ``P`` (9, 9) carried in and out (zero before stage
+    N - 1). Stores ``J_y`` (N, 2, 21), ``L`` (N, 12, 12), ``Kfb`` (N, 12, 9), ``G_xu`` (N, 9, 12);
+    returns False if a ``G_uu`` is not positive definite."""
+    Mz = np.empty((9, 21))  # [B A]
+    PM = np.empty((9, 21))
+    G = np.empty((21, 21))
+    for i in range(hi - 1, lo - 1, -1):
+        for row in range(9):
+            for c in range(12):
+                Mz[row, c] = B[i, row, c]
+            for c in range(9):
+                Mz[row, 12 + c] = A[i, row, c]
+        for row in range(2):
+            for c in range(21):
+                acc = D[i, row, c] if c < 12 else 0.0
+                for k in range(9):
+                    acc += C[i, row, k] * Mz[k, c]
+                J_y[i, row, c] = acc
+        for row in range(9):  # (P + Q_x) [B A]
+            for c in range(21):
+                acc = q_x[row] * Mz[row, c]
+                for k in range(9):
+                    acc += P[row, k] * Mz[k, c]
+                PM[row, c] = acc
+        for p in range(21):
+            for q in range(p, 21):
+                acc = q_y * (J_y[i, 0, p] * J_y[i, 0, q] + J_y[i, 1, p] * J_y[i, 1, q])
+                for k in range(9):
+                    acc += Mz[k, p] * PM[k, q]
+                G[p, q] = acc
+                G[q, p] = acc
+        for p in range(12):
+            G[p, p] += r[p]
+        for row in range(12):  # Cholesky G_uu = L L'
+            for c in range(row + 1):
+                acc = G[row, c]
                 for k in range(c):
-                    acc -= L[r, k] * L[c, k]
-                if r == c:
+                    acc -= L[i, row, k] * L[i, c, k]
+                if row == c:
                     if acc <= 0.0:
                         return False
-                    L[r, r] = np.sqrt(acc)
+                    L[i, row, row] = np.sqrt(acc)
                 else:
-                    L[r, c] = acc / L[c, c]
-        # K = G_uu^-1 G_us (12 x 10), by the two triangular solves; Kfull = -K
-        for c in range(10):
+                    L[i, row, c] = acc / L[i, c, c]
+            for c in range(row + 1, 12):
+                L[i, row, c] = 0.0
+        for c in range(9):
             y = np.empty(12)
-            for r in range(12):
-                acc = G[r, 12 + c]
-                for k in range(r):
-                    acc -= L[r, k] * y[k]
-                y[r] = acc / L[r, r]
-            for r in range(11, -1, -1):
-                acc = y[r]
-                for k in range(r + 1, 12):
-                    acc -= L[k, r] * y[k]
-                y[r] = acc / L[r, r]
-            for r in range(12):
-                Kfull[i, r, c] = -y[r]
-        for r in range(10):
-            for c in range(10):
-                acc = G[12 + r, 12 + c]
+            for k in range(12):
+                y[k] = G[k, 12 + c]
+            _cho_solve(L[i], y)
+            for k in range(12):
+                Kfb[i, k, c] = -y[k]
+        for row in range(9):
+            for c in range(12):
+                G_xu[i, row, c] = G[12 + row, c]
+        for row in range(9):
+            for c in range(9):
+                acc = G[12 + row, 12 + c]
                 for k in range(12):
-                    acc += G[12 + r, k] * Kfull[i, k, c]
-                P[r, c] = acc
-    for r in range(9):
-        xi[0, 12 + r] = 0.0
+                    acc += G[12 + row, k] * Kfb[i, k, c]
+                P[row, c] = acc
+    return True
+
+
+@kernel
+def _cho_solve(L, y):  # pragma: no cover
+    """``y <- (L L')^-1 y`` in place (``L`` lower triangular)."""
+    m = y.shape[0]
+    for r in range(m):
+        acc = y[r]
+        for k in range(r):
+            acc -= L[r, k] * y[k]
+        y[r] = acc / L[r, r]
+    for r in range(m - 1, -1, -1):
+        acc = y[r]
+        for k in range(r + 1, m):
+            acc -= L[k, r] * y[k]
+        y[r] = acc / L[r, r]
+
+
+@kernel
+def _riccati_affine(A, B, J_y, q_y, q_x, L, Kfb, G_xu, y_res, x_res, x_free, y_free,
+                    du, x_pred, cop_pred):  # pragma: no cover
+    """Affine part of the recursion and the forward pass, from :func:`_riccati_quadratic`'s data.
+
+    With ``p`` the value function's gradient on ``dx`` (``p_N = 0``):
+    ``g = q_y J_y' y_res + [B A]' (Q_x x_res + p)``, ``k = -G_uu^-1 g_u``, ``p <- g_x + G_xu k``;
+    forward from ``dx_0 = 0``: ``du_i = Kfb_i dx_i + k_i``, ``dx_{i+1} = B du_i + A dx_i``.
+    Writes ``du`` (N, 12), ``x_pred = x_free + dx`` (N+1, 9) and ``cop_pred = y_free + J_y z``."""
+    n = A.shape[0]
+    p = np.zeros(9)
+    kff = np.empty((n, 12))
+    g = np.empty(21)
+    v = np.empty(9)
+    for i in range(n - 1, -1, -1):
+        for k in range(9):
+            v[k] = q_x[k] * x_res[i, k] + p[k]
+        for c in range(21):
+            acc = q_y * (J_y[i, 0, c] * y_res[i, 0] + J_y[i, 1, c] * y_res[i, 1])
+            for k in range(9):
+                acc += (B[i, k, c] if c < 12 else A[i, k, c - 12]) * v[k]
+            g[c] = acc
+        y = g[0:12].copy()
+        _cho_solve(L[i], y)
+        for k in range(12):
+            kff[i, k] = -y[k]
+        for row in range(9):
+            acc = g[12 + row]
+            for k in range(12):
+                acc += G_xu[i, row, k] * kff[i, k]
+            p[row] = acc
+    dx = np.zeros(9)
+    nxt = np.empty(9)
+    for k in range(9):
+        x_pred[0, k] = x_free[0, k]
     for i in range(n):
         for r in range(12):
+            acc = kff[i, r]
+            for k in range(9):
+                acc += Kfb[i, r, k] * dx[k]
+            du[i, r] = acc
+        for row in range(2):
+            acc = y_free[i, row]
+            for c in range(12):
+                acc += J_y[i, row, c] * du[i, c]
+            for c in range(9):
+                acc += J_y[i, row, 12 + c] * dx[c]
+            cop_pred[i, row] = acc
+        for row in range(9):
             acc = 0.0
-            for k in range(10):
-                acc += Kfull[i, r, k] * xi[i, 12 + k]
-            xi[i, r] = acc
-        if i + 1 < n:
-            for r in range(9):
-                acc = 0.0
-                for k in range(22):
-                    acc += M[i, r, k] * xi[i, k]
-                xi[i + 1, 12 + r] = acc
-    return True
+            for c in range(12):
+                acc += B[i, row, c] * du[i, c]
+            for c in range(9):
+                acc += A[i, row, c] * dx[c]
+            nxt[row] = acc
+        for row in range(9):
+            dx[row] = nxt[row]
+            x_pred[i + 1, row] = x_free[i + 1, row] + dx[row]

@@ -35,12 +35,19 @@ moves through the CoM, and the angular-momentum weight acts through the plan's C
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym.constants import CONTROL_DT
 from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig, u_to_wrenches
 from toro_gym.planning.reference import ReferenceSample
+
+STAGES_PER_PIECE = 4
+"""Riccati stages per piece of the preparation spread over ticks (:meth:`MPCTracking.prepare_tick`):
+with N = 20, one piece of stage models then 5 of 4 stages each, on the 6 ticks before a solve."""
+_DONE = object()
 
 
 class MPCTracking:
@@ -74,22 +81,73 @@ class MPCTracking:
         self._k_owner = None
         self._k_revision = -1
         self._k_t = 0.0
+        self._prepared: tuple | None = None  # (reference, revision, t, multipliers) of the last prepare
+        self._gen = None  # the preparation in progress (prepare_tick)
+        self._pieces = 1 + math.ceil(n / STAGES_PER_PIECE)
+        self._ahead = not config.linearize_once and self._pieces < self.every
 
     def due(self, tick: int) -> bool:
         """True on the ticks where a new plan is computed."""
         return tick % self.every == 0
 
-    def plan(self, t: float, x0: np.ndarray, reference) -> None:
-        """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
-        (a :class:`~toro_gym.planning.reference.WalkingReference`)."""
+    def _stage_references(self, t: float, reference) -> np.ndarray:
+        """The MPC's references for a solve at ``t``: targets at the end of each stage (knots
+        1..N), feet and contacts over it (knots 0..N-1); returns the stage contacts."""
         self._sample_knots(t, reference)
-        # targets at the end of each stage (knots 1..N); feet and contacts over it (knots 0..N-1)
         self._cop_ref[:] = self._k_vrp[1:, 0:2]
         self._x_ref[:, 0:3] = self._k_com[1:]
         self._x_ref[:, 3:6] = self.m * self._k_vel[1:]
         contact = self._k_contact[:-1].copy()
         contact[~contact.any(axis=1)] = True  # no flight phases in a walk; guard against a planner edge
-        u = self.mpc.solve(x0, self._cop_ref, self._x_ref, self._k_feet[:-1], contact)
+        return contact
+
+    def _preparation(self, t: float, reference, x_lin: np.ndarray | None, stages_per_step: int):
+        """Generator: the preparation phase of the solve at ``t`` (:meth:`MomentumMPC.prepare_steps`),
+        one piece per ``next``; valid for that solve while the reference (its ``revision``) and
+        the MPC weights stay as they were when it started."""
+        token = (reference, reference.revision, t, self.mpc.multipliers)
+        self._prepared = None
+        contact = self._stage_references(t, reference)
+        steps = self.mpc.prepare_steps(self._cop_ref, self._x_ref, self._k_feet[:-1], contact,
+                                       x_lin=x_lin, stages_per_step=stages_per_step)
+        for _ in steps:
+            yield
+        self._prepared = token
+
+    def prepare(self, t: float, reference, x_lin: np.ndarray | None = None) -> None:
+        """The whole preparation phase of the solve at ``t`` now. ``x_lin``: the state, for
+        ``linearize_once`` (whose models depend on it)."""
+        for _ in self._preparation(t, reference, x_lin, 0):
+            pass
+
+    def prepare_tick(self, tick: int, reference) -> None:
+        """Advance the preparation of the next solve by one piece (call once per tick, after the
+        controller). The ``PREP_PIECES`` pieces run on the ticks just before the solve tick, so no
+        tick carries the whole solve; a preparation that went stale (replan, new weights) is
+        redone by :meth:`plan`."""
+        if not self._ahead:
+            return
+        phase = tick % self.every
+        if phase == self.every - self._pieces:
+            due = tick - phase + self.every
+            self._gen = self._preparation(due * CONTROL_DT, reference, None, STAGES_PER_PIECE)
+        if self._gen is not None and next(self._gen, _DONE) is _DONE:
+            self._gen = None
+
+    def _prepared_for(self, t: float, reference) -> bool:
+        p = self._prepared
+        return (p is not None and p[0] is reference and p[1] == reference.revision
+                and abs(p[2] - t) < 1e-9 and p[3] == self.mpc.multipliers)
+
+    def plan(self, t: float, x0: np.ndarray, reference) -> None:
+        """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
+        (a :class:`~toro_gym.planning.reference.WalkingReference`), reusing the preparation of
+        :meth:`prepare` when it is still valid."""
+        if self.cfg.linearize_once:
+            self.prepare(t, reference, x_lin=x0)
+        elif not self._prepared_for(t, reference):
+            self.prepare(t, reference)
+        u = self.mpc.feedback(x0)
         self._f_prev[:] = self._f_cur
         self._f_cur[:] = u_to_wrenches(u[0])
         self._force[:] = self._f_cur[:, 0:3].sum(axis=0)

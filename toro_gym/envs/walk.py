@@ -391,6 +391,7 @@ class WalkEnv(gym.Env):
         loop_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.sim_config = self._episode_config()
         self.loop = loop = ClosedLoop(self.sim_config, loop_seed)
+        loop.prepare_ahead = False  # each action sets new MPC weights: a preparation ahead would be void
         self.loop_seed = loop_seed
         self._apply_model_mismatch()
         m = loop.model
