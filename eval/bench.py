@@ -54,7 +54,8 @@ def mj_step_figures(ticks: int) -> dict[str, float]:
 
 def controller_figures(seconds: float) -> dict[str, float]:
     """The closed loop walking on flat ground (0.15 m steps, 0.7/0.3 s): controller tick (all but
-    ``mj_step``), its dynamics and QP parts, and simulated seconds per wall second on one core."""
+    ``mj_step``; p99 also split into the MPC solve ticks and the rest), its dynamics and QP parts,
+    and simulated seconds per wall second on one core."""
     gait = GaitConfig(step_length=0.15, n_steps=max(2, int(seconds) - 2), t_ss=0.7, t_ds=0.3)
     loop = ClosedLoop(SimConfig(gait=gait), seed=0)
     n = int(seconds * 1000)
@@ -67,9 +68,12 @@ def controller_figures(seconds: float) -> dict[str, float]:
         qp[k] = loop.wbc.qp.solve_time_us
     wall = time.perf_counter() - t0
     dyn_us, _ = _median_us(lambda: loop.dyn.update(loop.q, loop.v), 2000)
+    solve = np.arange(n) % loop.mpc.every == 0  # the MPC's feedback phase runs on these ticks
     return {
         "controller_us_median": float(np.median(ctrl)),
         "controller_us_p99": float(np.percentile(ctrl, 99)),
+        "controller_us_p99_mpc_solve_ticks": float(np.percentile(ctrl[solve], 99)),
+        "controller_us_p99_other_ticks": float(np.percentile(ctrl[~solve], 99)),
         "qp_us_median": float(np.median(qp)),
         "dynamics_us_median": dyn_us,
         "rtf_flat": seconds / wall,
