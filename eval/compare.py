@@ -154,15 +154,18 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[str, ...] = WALK_TERRAINS,
-            seconds: float | None = None, workers: int = 2, video: Path | None = None) -> dict[str, Any]:
+            seconds: float | None = None, workers: int = 2, video: Path | None = None,
+            env_overrides: dict[str, Any] | None = None, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
     """Run the baseline and the policy on ``episodes`` seeds per terrain; returns the JSON dict.
-    ``video``: where to write the video of the policy's first mixed-course episode (None = none)."""
+    ``video``: where to write the video of the policy's first mixed-course episode (None = none).
+    ``env_overrides``: env arguments replacing the training run's (an ablation: ``timing_range=0``
+    switches the policy's timing residuals off); ``kinds``: which controllers to run."""
     from train.ppo import policy_env_kwargs
 
-    env_kwargs = policy_env_kwargs(policy)
+    env_kwargs = {**policy_env_kwargs(policy), **(env_overrides or {})}
     seeds = list(range(seeds_from, seeds_from + episodes))
     tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), env_kwargs=env_kwargs, seconds=seconds,
-                  video=None) for t in terrains for k in KINDS for s in seeds]
+                  video=None) for t in terrains for k in kinds for s in seeds]
     if video is not None:
         first = next((x for x in tasks if x["terrain"] == VIDEO_TERRAIN and x["kind"] == "policy"), None)
         if first is not None:
@@ -183,7 +186,7 @@ def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[st
     out: dict[str, Any] = {}
     for t in terrains:
         out[t] = {}
-        for k in KINDS:
+        for k in kinds:
             eps = [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
             out[t][k] = summarize(eps)
     return out
@@ -292,6 +295,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, required=True, help="write the comparison here")
     p.add_argument("--report", type=Path, default=None, help="write report.md, plots and the video here")
     p.add_argument("--no-video", action="store_true", help="with --report: skip the video")
+    p.add_argument("--env-kwargs", type=json.loads, default={}, metavar="JSON",
+                   help="env arguments replacing the training run's, for an ablation: "
+                   "'{\"timing_range\": 0}' = weights-only residuals, "
+                   "'{\"weight_decades\": 0}' = timing-only")
+    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS,
+                   help="controllers to run (default: both; --report needs both)")
     return p
 
 
@@ -310,21 +319,28 @@ def main(argv: list[str] | None = None) -> int:
     if find_vecnormalize(args.policy) is None:
         raise SystemExit(f"--policy {args.policy}: no VecNormalize statistics beside it (docs/training.md)")
     terrains = tuple(dict.fromkeys(args.terrains))
+    kinds = tuple(k for k in KINDS if k in args.kinds)
+    if args.report is not None and kinds != KINDS:
+        raise SystemExit(f"--report needs both --kinds {' '.join(KINDS)}")
+    if not isinstance(args.env_kwargs, dict):
+        raise SystemExit(f"--env-kwargs {args.env_kwargs!r}: must be a JSON object")
     video = args.report / f"{VIDEO_TERRAIN}_policy" if args.report and not args.no_video else None
-    result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers, video)
+    result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers, video,
+                     args.env_kwargs, kinds)
     meta = {
         "policy": str(args.policy), "episodes": args.episodes, "seeds_from": args.seeds_from,
         "seeds": list(range(args.seeds_from, args.seeds_from + args.episodes)), "terrains": list(terrains),
         "seconds": args.seconds, "workers": args.workers, "env_ids": {t: env_id(t) for t in terrains},
-        "env_kwargs": policy_env_kwargs(args.policy), "policy_dt_default": WALK_POLICY_DT,
+        "env_kwargs": {**policy_env_kwargs(args.policy), **args.env_kwargs}, "env_overrides": args.env_kwargs,
+        "kinds": list(kinds), "policy_dt_default": WALK_POLICY_DT,
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     Path(f"{args.json}.config.json").write_text(json.dumps(meta, indent=2) + "\n")
     for t, r in result.items():
-        b, p = r["baseline"], r["policy"]
-        print(f"{t:9s} fall rate baseline {b['fall_rate']:.2f}  policy {p['fall_rate']:.2f}   "
-              f"distance {b['distance_m_mean']:.2f} / {p['distance_m_mean']:.2f} m")
+        cols = (f"{k}: fall rate {v['fall_rate']:.2f}, distance {v['distance_m_mean']:.2f} m"
+                for k, v in r.items())
+        print(f"{t:9s} " + "   ".join(cols))
     if args.report is not None:
         found = [v for v in (video.with_suffix(".mp4"),) if v.exists()] if video else []
         print(f"report: {write_report(result, args.report, meta, found[0] if found else None)}")

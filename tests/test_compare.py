@@ -171,3 +171,24 @@ def test_cli_refuses_a_policy_without_statistics(zero_policy, tmp_path):
     lone.write_bytes(zero_policy.read_bytes())
     with pytest.raises(SystemExit, match="VecNormalize"):
         compare.main(["--policy", str(lone), "--episodes", "1", "--json", str(tmp_path / "x.json")])
+
+
+def test_ablation_overrides_switch_residual_groups_off(bias_policy, tmp_path):
+    """--env-kwargs replaces the training run's residual ranges: with both ranges 0 the biased policy
+    acts exactly like the baseline; --kinds runs one controller only."""
+    off = compare.compare(bias_policy, episodes=1, seeds_from=3, terrains=("flat",), seconds=0.3, workers=1,
+                          env_overrides={"timing_range": 0.0, "weight_decades": 0.0})
+    base, pol = off["flat"]["baseline"]["per_episode"][0], off["flat"]["policy"]["per_episode"][0]
+    assert {k: v for k, v in base.items() if k != "return"} == {k: v for k, v in pol.items() if k != "return"}
+    on = compare.compare(bias_policy, episodes=1, seeds_from=3, terrains=("flat",), seconds=0.3, workers=1)
+    assert on["flat"]["policy"]["per_episode"][0]["dcm_err_mean_mm"] != pol["dcm_err_mean_mm"]
+    out = tmp_path / "abl.json"
+    assert compare.main(["--policy", str(bias_policy), "--episodes", "1", "--terrains", "flat",
+                         "--seconds", "0.3", "--workers", "1", "--kinds", "policy",
+                         "--env-kwargs", '{"timing_range": 0}', "--json", str(out)]) == 0
+    assert list(json.loads(out.read_text())["flat"]) == ["policy"]
+    meta = json.loads((tmp_path / "abl.json.config.json").read_text())
+    assert meta["env_kwargs"]["timing_range"] == 0 and meta["env_overrides"] == {"timing_range": 0}
+    with pytest.raises(SystemExit, match="--report needs both"):
+        compare.main(["--policy", str(bias_policy), "--episodes", "1", "--kinds", "policy",
+                      "--json", str(out), "--report", str(tmp_path / "r")])
