@@ -253,6 +253,15 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     tb = tb_scalars(out / "tb" / "PPO_1")  # the same TensorBoard run goes on
     assert [s for s, _ in tb["walk/fall_rate"]] == [1024, 2048, 3072]
 
+    # the learning curve reads the same log
+    from eval import learning_curve
+
+    curve = learning_curve.read_scalars(out)
+    assert curve["walk/fall_rate"][0].tolist() == [1024, 2048, 3072]
+    assert curve["walk/fall_rate"][1].tolist() == pytest.approx([v for _, v in tb["walk/fall_rate"]])
+    png = learning_curve.plot(curve, tmp_path / "curve.png", "tiny run")
+    assert png.stat().st_size > 10_000
+
 
 def test_sigint_during_training_leaves_a_loadable_checkpoint(tmp_path):
     out = tmp_path / "run"

@@ -1,0 +1,95 @@
+"""The learning curve of a ``train.ppo`` run, from its TensorBoard log.
+
+    python -m eval.learning_curve --run runs/mixed --png assets/policies/ppo_mixed/learning_curve.png
+
+Three panels over env steps: the training episodes' return (``rollout/ep_rew_mean``) and the
+evaluation callback's mean return; the fall rate of the training episodes per rollout
+(``walk/fall_rate``, with a moving average) and of the evaluation episodes; the mean absolute residual
+per action group (``walk/residual_abs/*``). A resumed run's event files are read together.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def read_scalars(run: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{tag: (steps, values)}`` over every event file under ``run/tb`` (sorted by step)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = sorted((run / "tb").rglob("events.out.tfevents.*"))
+    if not files:
+        raise SystemExit(f"--run {run}: no TensorBoard event files under {run / 'tb'}")
+    series: dict[str, list[tuple[int, float]]] = {}
+    for f in files:
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            series.setdefault(tag, []).extend((e.step, e.value) for e in acc.Scalars(tag))
+    out = {}
+    for tag, pts in series.items():
+        pts.sort()
+        out[tag] = (np.array([p[0] for p in pts]), np.array([p[1] for p in pts]))
+    return out
+
+
+def _moving_average(y: np.ndarray, n: int) -> np.ndarray:
+    n = max(1, min(n, len(y)))
+    return np.convolve(y, np.ones(n) / n, mode="valid")
+
+
+def plot(scalars: dict[str, tuple[np.ndarray, np.ndarray]], png: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    ax = axes[0]
+    for tag, label, style in (("rollout/ep_rew_mean", "training episodes (last 100)", "-"),
+                              ("eval/mean_reward", "evaluation episodes", "o-")):
+        if tag in scalars:
+            ax.plot(*scalars[tag], style, label=label)
+    ax.set_ylabel("episode return")
+    ax.legend(loc="lower right")
+    ax = axes[1]
+    if "walk/fall_rate" in scalars:
+        x, y = scalars["walk/fall_rate"]
+        ax.plot(x, y, ".", color="0.7", label="training, per rollout")
+        k = 20
+        if len(y) >= k:
+            ax.plot(x[k - 1:], _moving_average(y, k), "-", label=f"training, mean of {k} rollouts")
+    if "eval/fall_rate" in scalars:
+        ax.plot(*scalars["eval/fall_rate"], "o-", label="evaluation episodes")
+    ax.set_ylabel("fall rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(loc="upper right")
+    ax = axes[2]
+    for tag in sorted(t for t in scalars if t.startswith("walk/residual_abs/")):
+        ax.plot(*scalars[tag], label=tag.rsplit("/", 1)[1])
+    ax.set_ylabel("mean |action|")
+    ax.set_xlabel("env steps")
+    ax.legend(loc="upper left", ncol=4, fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m eval.learning_curve", description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=Path, required=True, help="the train.ppo --out folder")
+    p.add_argument("--png", type=Path, required=True, help="write the figure here")
+    p.add_argument("--title", default=None, help="figure title (default: the run folder)")
+    args = p.parse_args(argv)
+    print(plot(read_scalars(args.run), args.png, args.title or str(args.run)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
