@@ -174,26 +174,27 @@ class _CircleReference:
     (the steady state of ``xddot = (x - p) / b^2`` for a CoP circle at frequency ``omega``), so the
     MPC's CoP and CoM references agree as the DCM planner's do while walking."""
 
+    revision = 0
+    """The reference never changes (``MPCTracking`` reuses its preparations while this holds)."""
+
     def __init__(self, base, spec: CircleSpec, center: np.ndarray, com_height: float):
         self.base, self.spec, self.center = base, spec, center
         omega = 2 * np.pi / spec.period_s
         self.kappa = 1.0 / (1.0 + omega**2 * com_height / spec.gravity)
 
-    def sample(self, t: float, out=None):
-        out = self.base.sample(t, out)
-        out.vrp[0:2] = self.center + self.spec.reference(np.array([t]))[0]
-        return out
-
-    def sample_many(self, times):
-        times = np.asarray(times, dtype=float)
-        d = self.base.sample_many(times)
+    def _circle(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """VRP, CoM and CoM velocity (horizontal, (n, 2)) at ``times``."""
         r = self.spec.reference(times)
         h = 1e-4
         r_dot = (self.spec.reference(times + h) - self.spec.reference(times - h)) / (2 * h)
-        d["vrp"][:, 0:2] = self.center + r
-        d["com_pos"][:, 0:2] = self.center + self.kappa * r
-        d["com_vel"][:, 0:2] = self.kappa * r_dot
-        return d
+        return self.center + r, self.center + self.kappa * r, self.kappa * r_dot
+
+    def sample(self, t: float, out=None):
+        out = self.base.sample(t, out)
+        (vrp,), (com,), (com_vel,) = self._circle(np.array([t]))
+        out.vrp[0:2], out.com_pos[0:2], out.com_vel[0:2] = vrp, com, com_vel
+        return out
+
 
 
 def closed_loop_circle(spec: CircleSpec, multipliers: dict[str, float] | None = None) -> float:

@@ -361,6 +361,14 @@ def test_cop_circle_angular_momentum_carries_the_cop():
     assert res["lipm_angmom_peak"] < 0.2 * res["angmom_peak"]
 
 
+def test_cop_circle_is_tracked_by_the_full_controller_in_mujoco():
+    """The same circle through the whole loop (MPC in the WBC, CoP from the ankle F/T sensors)."""
+    from eval.cop_circle import CircleSpec, closed_loop_circle
+
+    rms_mm = closed_loop_circle(CircleSpec(n_circles=1))
+    assert 0.1 < rms_mm < 5.0  # 2.7 mm with two circles (README); 40 mm radius
+
+
 def test_receding_horizon_recovers_a_push_on_the_nonlinear_dynamics():
     """Default weights, replanning every interval and applying the first input to the nonlinear
     momentum dynamics: a 0.15 m/s push is absorbed and the robot comes back to standing."""
