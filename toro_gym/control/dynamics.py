@@ -27,8 +27,6 @@ import pinocchio as pin
 from toro_gym._jit import kernel
 from toro_gym.constants import FOOT_SITES, ROOT_BODY
 
-_I3 = np.eye(3)
-
 
 class CentroidalDynamics:
     """Per-tick dynamics quantities in CoM coordinates; call :meth:`update` once per tick.

@@ -121,18 +121,24 @@ def _flat_batch(*specs: tuple) -> tuple[tuple[int, ...], list[np.ndarray]]:
 
 
 @kernel
+def _stage_height(p_feet, contact, i):  # pragma: no cover
+    """Support height of stage ``i`` (mean sole z of the feet in contact); NaN without contact."""
+    n = 0
+    acc = 0.0
+    for f in range(2):
+        if contact[i, f]:
+            n += 1
+            acc += p_feet[i, f, 2]
+    return acc / n if n > 0 else np.nan
+
+
+@kernel
 def _support_height(p_feet, contact, h):  # pragma: no cover
     """:func:`support_height` over (n, 2, 3) / (n, 2) into ``h`` (n,); False if a stage has no contact."""
     for i in range(p_feet.shape[0]):
-        n = 0
-        acc = 0.0
-        for f in range(2):
-            if contact[i, f]:
-                n += 1
-                acc += p_feet[i, f, 2]
-        if n == 0:
+        h[i] = _stage_height(p_feet, contact, i)
+        if np.isnan(h[i]):
             return False
-        h[i] = acc / n
     return True
 
 
@@ -238,23 +244,26 @@ def cop_nonlinear(c: np.ndarray, u: np.ndarray, p_feet: np.ndarray, h: np.ndarra
 
 
 @kernel
+def _cop_point(c, u, p, h):  # pragma: no cover
+    """The CoP ``(x, y)`` of one stage: CoM ``c`` (3,), inputs ``u`` (12,), soles ``p`` (2, 3)."""
+    kx = 0.0
+    ky = 0.0
+    for f, j in ((RIGHT, 0), (LEFT, 6)):
+        r0 = p[f, 0] - c[0]
+        r1 = p[f, 1] - c[1]
+        r2 = p[f, 2] - c[2]
+        kx += r1 * u[j + 2] - r2 * u[j + 1] + u[j + 3]
+        ky += r2 * u[j] - r0 * u[j + 2] + u[j + 4]
+    lever = c[2] - h
+    fz = u[2] + u[8]
+    return c[0] - (lever * (u[0] + u[6]) + ky) / fz, c[1] - (lever * (u[1] + u[7]) - kx) / fz
+
+
+@kernel
 def _cop(c, u, p_feet, h, out):  # pragma: no cover
     """:func:`cop_nonlinear` over (n, ...) arrays into ``out`` (n, 2)."""
     for i in range(c.shape[0]):
-        kx = 0.0
-        ky = 0.0
-        for f, j in ((RIGHT, 0), (LEFT, 6)):
-            r0 = p_feet[i, f, 0] - c[i, 0]
-            r1 = p_feet[i, f, 1] - c[i, 1]
-            r2 = p_feet[i, f, 2] - c[i, 2]
-            kx += r1 * u[i, j + 2] - r2 * u[i, j + 1] + u[i, j + 3]
-            ky += r2 * u[i, j] - r0 * u[i, j + 2] + u[i, j + 4]
-        fx = u[i, 0] + u[i, 6]
-        fy = u[i, 1] + u[i, 7]
-        fz = u[i, 2] + u[i, 8]
-        lever = c[i, 2] - h[i]
-        out[i, 0] = c[i, 0] - (lever * fx + ky) / fz
-        out[i, 1] = c[i, 1] - (lever * fy - kx) / fz
+        out[i, 0], out[i, 1] = _cop_point(c[i], u[i], p_feet[i], h[i])
 
 
 def wrenches_for_cop(
@@ -280,15 +289,9 @@ def _wrenches_for_cop(force, cop, p_feet, contact, u):  # pragma: no cover
     (1 / 0 when only the right / left foot is in contact); the torque is ``-(p_w - r) x F`` about the
     CoP ``r = (cop, h)`` with ``p_w`` the share-weighted sole centre."""
     for i in range(force.shape[0]):
-        n = 0
-        acc = 0.0
-        for f in range(2):
-            if contact[i, f]:
-                n += 1
-                acc += p_feet[i, f, 2]
-        if n == 0:
+        h = _stage_height(p_feet, contact, i)
+        if np.isnan(h):
             return False
-        h = acc / n
         pl = p_feet[i, LEFT]
         pr = p_feet[i, RIGHT]
         d0, d1 = pr[0] - pl[0], pr[1] - pl[1]
@@ -381,33 +384,16 @@ def _linearize(x_bar, u_bar, p_feet, contact, mass, mask_inputs, A, B, D):  # pr
     """:func:`_linearize_masked` into zeroed ``A``, ``B``, ``D``; returns 0, or 1 for a stage without
     contact, 2 for a non-positive nominal normal force."""
     for i in range(x_bar.shape[0]):
-        n = 0
-        acc = 0.0
-        for f in range(2):
-            if contact[i, f]:
-                n += 1
-                acc += p_feet[i, f, 2]
-        if n == 0:
+        h = _stage_height(p_feet, contact, i)
+        if np.isnan(h):
             return 1
-        h = acc / n
         ub = np.empty(12)  # the swing foot's nominal wrench is zero
         for j in range(12):
             ub[j] = u_bar[i, j] if contact[i, RIGHT if j < 6 else LEFT] else 0.0
         fx, fy, fz = ub[0] + ub[6], ub[1] + ub[7], ub[2] + ub[8]
         if fz <= 0.0:
             return 2
-        # nominal CoP (the same expression as _cop)
-        kx = 0.0
-        ky = 0.0
-        for f, j in ((RIGHT, 0), (LEFT, 6)):
-            r0 = p_feet[i, f, 0] - x_bar[i, 0]
-            r1 = p_feet[i, f, 1] - x_bar[i, 1]
-            r2 = p_feet[i, f, 2] - x_bar[i, 2]
-            kx += r1 * ub[j + 2] - r2 * ub[j + 1] + ub[j + 3]
-            ky += r2 * ub[j] - r0 * ub[j + 2] + ub[j + 4]
-        lever = x_bar[i, 2] - h
-        y0 = x_bar[i, 0] - (lever * fx + ky) / fz
-        y1 = x_bar[i, 1] - (lever * fy - kx) / fz
+        y0, y1 = _cop_point(x_bar[i, 0:3], ub, p_feet[i], h)  # the nominal CoP
         for k in range(3):
             A[i, k, 3 + k] = 1.0 / mass
         # A[6:9, 0:3] = skew(F)
