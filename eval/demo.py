@@ -9,7 +9,7 @@ policy against it, with reports.
    offscreen with ``MUJOCO_GL=egl``), the tracking plot (``<terrain>_tracking.png``) and a summary
    table (``report.md``).
 2. ``eval.compare`` of the shipped policy against the baseline on ``--episodes`` held-out seeds
-   (from 10000) of 10 s per terrain (``compare/report.md``, plots, a video of the policy on the
+   (from ``HELD_OUT_SEEDS``) of 10 s per terrain (``compare/report.md``, plots, a video of the policy on the
    mixed course, ``compare/compare.json``).
 """
 
@@ -30,6 +30,9 @@ from toro_gym.terrain import TERRAINS  # noqa: E402
 
 SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed" / "model.zip"
 """The residual PPO policy shipped with the package (assets/policies/ppo_mixed/)."""
+HELD_OUT_SEEDS = 20000
+"""First evaluation seed: disjoint from the training envs' (0-3) and the training-time evaluation's
+(10000-10003)."""
 
 COLUMNS = (
     ("fell", "fell"),
@@ -114,9 +117,9 @@ def main(argv: list[str] | None = None) -> int:
 
         cmp_dir = args.out / "compare"
         compare.main([
-            "--policy", str(args.policy), "--episodes", str(args.episodes), "--seeds-from", "10000",
-            "--seconds", "10", "--terrains", *args.terrains, "--json", str(cmp_dir / "compare.json"),
-            "--report", str(cmp_dir),
+            "--policy", str(args.policy), "--episodes", str(args.episodes),
+            "--seeds-from", str(HELD_OUT_SEEDS), "--seconds", "10", "--terrains", *args.terrains,
+            "--json", str(cmp_dir / "compare.json"), "--report", str(cmp_dir),
         ])
     return 0
 
