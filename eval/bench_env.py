@@ -33,6 +33,8 @@ def _run(env: gym.Env, seconds: float, seed: int = 0) -> dict[str, float]:
     env.reset(seed=seed)
     reset_s = time.perf_counter() - t0
     env.action_space.seed(seed)
+    for _ in range(10):  # warm-up: the first steps of a process load the compiled kernels
+        env.step(env.action_space.sample())
     u = env.unwrapped
     steps, sim, wall, cpu, jump = 0, 0.0, 0.0, 0.0, 0.0
     while sim < seconds:
