@@ -184,7 +184,7 @@ class ContactQP:
         self._box_lo, self._box_hi = cfg.default_box()
         self._zero_fd = np.zeros((2, 6))
         # The cost is 1/2 |A_bar u - b_bar|^2 with A_bar = [sqrt(Q_c) G T; sqrt(Q_f)] (18, 12) and
-        # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (_build).
+        # b_bar = [sqrt(Q_c) b; sqrt(Q_f) u_d], so H = A_bar^T A_bar and f = -A_bar^T b_bar (_qp_data).
         self._H = np.zeros((N_VAR, N_VAR))
         self._f = np.zeros(N_VAR)
         self._beta_u_imp = np.zeros((2, 6))  # (1 - alpha) u_imp, foot frames
@@ -299,7 +299,7 @@ class ContactQP:
     # ------------------------------------------------------------------------------ problem data
     def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d) -> None:
         """Fill H, f and the bounds in place."""
-        _build(r_foot_com_world, R_foot_world, alpha, w_imp, b, self._zero_fd if f_d is None else f_d,
+        _qp_data(r_foot_com_world, R_foot_world, alpha, w_imp, b, self._zero_fd if f_d is None else f_d,
                self._sqrt_qc, self._q_f, self._CT_foot, self._box_lo, self._box_hi,
                self._H, self._f, self._bounds, self._beta_u_imp)
 
@@ -344,7 +344,7 @@ class ContactQP:
 
 
 @kernel
-def _build(r, R, alpha, w_imp, b, f_d, sqrt_qc, q_f, CT_foot, box_lo, box_hi,
+def _qp_data(r, R, alpha, w_imp, b, f_d, sqrt_qc, q_f, CT_foot, box_lo, box_hi,
            H, f, bounds, beta_u_imp):  # pragma: no cover
     """The QP data of the module docstring: ``A = sqrt(Q_c) G T`` (6 x 12), whose block of foot ``i``
     is ``[[R_i, 0], [skew(r_i) R_i, R_i]]``; ``H = A' A + Q_f``; ``f = -(A' sqrt(Q_c) b + Q_f u_d)``

@@ -344,7 +344,7 @@ def reference_wrenches(
     force[1:] = (l_ref[1:] - l_ref[:-1]) / dt
     force[0] = force[1] if len(force) > 1 else 0.0
     force[:, 2] += mass * gravity
-    u = np.empty((len(force), N_U))
+    u = np.empty((len(force), N_U))  # the kernel directly: the (N, ...) arrays need no broadcasting
     _check_support(_wrenches_for_cop(
         force, np.ascontiguousarray(cop_ref, dtype=float), np.ascontiguousarray(p_feet, dtype=float),
         np.ascontiguousarray(contact, dtype=bool), u,

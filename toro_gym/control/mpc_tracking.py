@@ -122,9 +122,9 @@ class MPCTracking:
 
     def prepare_tick(self, tick: int, reference) -> None:
         """Advance the preparation of the next solve by one piece (call once per tick, after the
-        controller). The ``PREP_PIECES`` pieces run on the ticks just before the solve tick, so no
-        tick carries the whole solve; a preparation that went stale (replan, new weights) is
-        redone by :meth:`plan`."""
+        controller). The preparation's pieces (1 + N / ``STAGES_PER_PIECE``) run on the ticks just
+        before the solve tick, so no tick carries the whole solve; a preparation that went stale
+        (replan, new weights) is redone by :meth:`plan`."""
         if not self._ahead:
             return
         phase = tick % self.every

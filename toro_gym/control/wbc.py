@@ -199,7 +199,6 @@ class WholeBodyController:
         self.D_stab *= float(config.stabilization)  # zero: no stance-foot damping
         self.leg_cols = 6 + np.asarray(leg_idx)
         self.pose_idx = np.asarray(pose_idx)
-        self.pose_cols = 6 + self.pose_idx
         self.q_pose_ref = np.asarray(q_pose_ref, dtype=float).copy()
         self.tau_limit = np.asarray(tau_limit, dtype=float)
         self.R_waist_ref = np.eye(3)
