@@ -197,7 +197,7 @@ def test_prepare_in_pieces_then_feedback_equals_solve():
         ctrl = MomentumMPC(cfg)
         pieces = ctrl.prepare_steps(cop_ref, x_ref, p_feet, contact, u_bar, stages_per_step=stages)
         n_pieces = sum(1 for _ in pieces) + 1
-        assert n_pieces == (1 if stages == 0 else 1 + -(-cfg.horizon // stages))
+        assert n_pieces == (1 if stages == 0 else 2 + -(-cfg.horizon // stages))
         u = ctrl.feedback(x0)
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9)
         np.testing.assert_allclose(ctrl.x_pred, ref.x_pred, rtol=0, atol=1e-12)

@@ -673,6 +673,11 @@ class MomentumMPC:
     ) -> _Problem:
         """The horizon's models and references (everything but the free response from ``x0``);
         ``x_lin`` is the linearization state of ``linearize_once``."""
+        return self._discretized(*self._stage_models(cop_ref, x_ref, p_feet, contact, u_bar, x_lin))
+
+    def _stage_models(self, cop_ref, x_ref, p_feet, contact, u_bar, x_lin) -> tuple:
+        """First half of :meth:`_stage_data`: checked inputs, ``u_bar``, the input mask and the
+        continuous-time models (linearize_once: already discretized)."""
         cfg = self.config
         n = cfg.horizon
         cop_ref = np.ascontiguousarray(cop_ref, dtype=float)
@@ -701,13 +706,19 @@ class MomentumMPC:
                 self._check_x0(x_lin)[None], u_bar[:1], p_feet[:1], contact[:1], cfg.mass, mask_inputs=False
             )
             A_k, B_k = discretize(A[0], B[0], cfg.dt, cfg.discretization)
-            A_k = np.broadcast_to(A_k, (n, N_X, N_X))
-            B_k = np.where(mask[:, None, :], B_k, 0.0)
+            A = np.broadcast_to(A_k, (n, N_X, N_X))
+            B = np.where(mask[:, None, :], B_k, 0.0)
             C = np.broadcast_to(C[0], (n, N_Y, N_X))
             D = np.where(mask[:, None, :], D[0], 0.0)
-        else:
-            A, B, C, D = _linearize_masked(x_ref, u_bar, p_feet, contact, cfg.mass)
-            A_k, B_k = discretize(A, B, cfg.dt, cfg.discretization)
+            return A, B, C, D, False, u_bar, mask, cop_ref, x_ref, p_feet, contact
+        A, B, C, D = _linearize_masked(x_ref, u_bar, p_feet, contact, cfg.mass)
+        return A, B, C, D, True, u_bar, mask, cop_ref, x_ref, p_feet, contact
+
+    def _discretized(self, A, B, C, D, continuous, u_bar, mask, cop_ref, x_ref, p_feet, contact) -> _Problem:
+        """Second half of :meth:`_stage_data`: the discrete models and the support heights."""
+        cfg = self.config
+        n = cfg.horizon
+        A_k, B_k = discretize(A, B, cfg.dt, cfg.discretization) if continuous else (A, B)
         h = np.empty(n)
         _check_support(_support_height(p_feet, contact, h))
         return _Problem(A_k, B_k, C, D, u_bar, mask, cop_ref, x_ref, p_feet, h,
@@ -779,12 +790,16 @@ class MomentumMPC:
         x_lin: np.ndarray | None = None,
         stages_per_step: int = 5,
     ) -> Iterator[None]:
-        """:meth:`prepare` as a generator that yields after the stage models and after every
-        ``stages_per_step`` stages of the backward recursion (0: no pauses), so that a real-time loop
-        can spread it over several ticks. The preparation is complete (and :meth:`feedback` usable)
-        when the generator is exhausted."""
+        """:meth:`prepare` as a generator that yields after the continuous stage models, after their
+        discretization and after every ``stages_per_step`` stages of the backward recursion (0: no
+        pauses), so that a real-time loop can spread it over several ticks
+        (``2 + ceil(N / stages_per_step)`` pieces). The preparation is complete (and :meth:`feedback`
+        usable) when the generator is exhausted."""
         self._pr = None
-        pr = self._stage_data(cop_ref, x_ref, p_feet, contact, u_bar, x_lin)
+        models = self._stage_models(cop_ref, x_ref, p_feet, contact, u_bar, x_lin)
+        if stages_per_step:
+            yield
+        pr = self._discretized(*models)
         if stages_per_step:
             yield
         n = self.config.horizon

@@ -46,7 +46,9 @@ from toro_gym.planning.reference import ReferenceSample
 
 STAGES_PER_PIECE = 4
 """Riccati stages per piece of the preparation spread over ticks (:meth:`MPCTracking.prepare_tick`):
-with N = 20, one piece of stage models then 5 of 4 stages each, on the 6 ticks before a solve."""
+with N = 20, one piece of reference knots, one of stage models, one of their discretization, then 5
+of 4 stages each, on the 8 ticks before a solve (each piece 20-60 us in the loop; measured with
+``eval.bench``'s per-phase p99)."""
 _DONE = object()
 
 
@@ -83,7 +85,9 @@ class MPCTracking:
         self._k_t = 0.0
         self._prepared: tuple | None = None  # (reference, revision, t, multipliers) of the last prepare
         self._gen = None  # the preparation in progress (prepare_tick)
-        self._pieces = 1 + math.ceil(n / STAGES_PER_PIECE)
+        self._gen_token: tuple | None = None  # ... what it was started for
+        self._gen_left = 0  # ... and its pieces still to run
+        self._pieces = 3 + math.ceil(n / STAGES_PER_PIECE)
         self._ahead = not config.linearize_once and self._pieces < self.every
 
     def due(self, tick: int) -> bool:
@@ -105,9 +109,11 @@ class MPCTracking:
         """Generator: the preparation phase of the solve at ``t`` (:meth:`MomentumMPC.prepare_steps`),
         one piece per ``next``; valid for that solve while the reference (its ``revision``) and
         the MPC weights stay as they were when it started."""
-        token = (reference, reference.revision, t, self.mpc.multipliers)
+        token = self._token(t, reference)
         self._prepared = None
         contact = self._stage_references(t, reference)
+        if stages_per_step:
+            yield
         steps = self.mpc.prepare_steps(self._cop_ref, self._x_ref, self._k_feet[:-1], contact,
                                        x_lin=x_lin, stages_per_step=stages_per_step)
         for _ in steps:
@@ -121,23 +127,38 @@ class MPCTracking:
             pass
 
     def prepare_tick(self, tick: int, reference) -> None:
-        """Advance the preparation of the next solve by one piece (call once per tick, after the
-        controller). The preparation's pieces (1 + N / ``STAGES_PER_PIECE``) run on the ticks just
-        before the solve tick, so no tick carries the whole solve; a preparation that went stale
-        (replan, new weights) is redone by :meth:`plan`."""
+        """Advance the preparation of the next solve (call once per tick, after the controller).
+        Its pieces (3 + N / ``STAGES_PER_PIECE``) run one per tick on the ticks just before the solve
+        tick, so no tick carries the whole solve. A preparation voided on the way (a replan, a
+        stance-foot relocation at lift-off, new weights) starts again at once and catches up, with
+        as many pieces per tick as it takes to finish before the solve tick; one voided on the solve
+        tick itself is redone by :meth:`plan`."""
         if not self._ahead:
             return
         phase = tick % self.every
-        if phase == self.every - self._pieces:
-            due = tick - phase + self.every
-            self._gen = self._preparation(due * CONTROL_DT, reference, None, STAGES_PER_PIECE)
-        if self._gen is not None and next(self._gen, _DONE) is _DONE:
-            self._gen = None
+        start = self.every - self._pieces
+        if phase < start:
+            return
+        t = (tick - phase + self.every) * CONTROL_DT
+        if phase == start or not self._matches(self._gen_token, t, reference):
+            self._gen = self._preparation(t, reference, None, STAGES_PER_PIECE)
+            self._gen_token, self._gen_left = self._token(t, reference), self._pieces
+        for _ in range(-(-self._gen_left // (self.every - phase))):
+            self._gen_left -= 1
+            if next(self._gen, _DONE) is _DONE:
+                self._gen_left = 0
+
+    def _token(self, t: float, reference) -> tuple:
+        """What a preparation depends on besides the solve time: the reference (and its revision)
+        and the MPC weights."""
+        return (reference, reference.revision, t, self.mpc.multipliers)
+
+    def _matches(self, token: tuple | None, t: float, reference) -> bool:
+        return (token is not None and token[0] is reference and token[1] == reference.revision
+                and abs(token[2] - t) < 1e-9 and token[3] == self.mpc.multipliers)
 
     def _prepared_for(self, t: float, reference) -> bool:
-        p = self._prepared
-        return (p is not None and p[0] is reference and p[1] == reference.revision
-                and abs(p[2] - t) < 1e-9 and p[3] == self.mpc.multipliers)
+        return self._matches(self._prepared, t, reference)
 
     def plan(self, t: float, x0: np.ndarray, reference) -> None:
         """Solve from the state ``x0 = (c, l, k)`` at time ``t`` along ``reference``
