@@ -37,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-stabilization", action="store_true", help="disable stance-foot damping")
     p.add_argument("--no-wrench-transition", action="store_true", help="instantaneous contact switches")
     p.add_argument("--no-mpc", action="store_true", help="the paper's controller without the momentum MPC")
+    p.add_argument("--no-early-touchdown", action="store_true",
+                   help="swing feet keep descending to the planned height after a measured contact")
     p.add_argument("--json", type=Path, default=None, help="write the metrics here")
     p.add_argument("--plots", type=Path, default=None, help="write paper-style PNG figures here")
     p.add_argument("--video", type=Path, default=None, help="write a video (.mp4 or .gif) here")
@@ -63,6 +65,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         gait=None if args.stand else cfg.gait,
         wbc=wbc,
         mpc=None if args.no_mpc else cfg.mpc,
+        early_touchdown=not args.no_early_touchdown,
         pushes=tuple(Push.parse(s) for s in args.push),
     )
 

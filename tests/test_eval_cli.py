@@ -32,9 +32,13 @@ def test_rollout_config_follows_the_terrain_experiment_and_overrides():
     assert cfg.gait.t_ss == 1.0
     assert cfg.gait.step_length == GAITS["mattress"]["step_length"]
     assert cfg.gait.step_height == GAITS["mattress"]["step_height"]
-    args = rollout.build_parser().parse_args(["--no-mpc", "--no-stabilization", "--push", "1,150,0,0.1"])
+    assert cfg.early_touchdown
+    args = rollout.build_parser().parse_args(
+        ["--no-mpc", "--no-stabilization", "--no-early-touchdown", "--push", "1,150,0,0.1"]
+    )
     cfg = rollout.config_from_args(args)
     assert cfg.mpc is None and not cfg.wbc.stabilization and cfg.pushes[0].force == (150.0, 0.0)
+    assert not cfg.early_touchdown
 
 
 def test_rollout_bad_values_exit_with_the_field_named(capsys):

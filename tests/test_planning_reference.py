@@ -459,3 +459,63 @@ def test_replan_vrp_deviation_is_a_transient_near_t_now() -> None:
         for t in np.linspace(t_now, t_end_blend, 40)
     )
     assert 0.0 < dev < 0.05
+
+
+def _first_swing(ref: WalkingReference) -> tuple[int, float, float]:
+    """(foot, lift-off, touchdown) of the plan's first swing."""
+    firsts = [(f, *ref.schedule.swings[f][0][:2]) for f in (LEFT, RIGHT)]
+    return min(firsts, key=lambda s: s[1])
+
+
+def test_land_early_holds_the_foot_at_the_contact_height_until_its_next_lift_off() -> None:
+    cfg = GaitConfig(n_steps=6)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    foot, lo, td = _first_swing(ref)
+    other = 1 - foot
+    t_land = lo + 0.8 * (td - lo)  # descending
+    z = ref.sample(t_land).foot_pos[foot, 2] + 0.03  # the ground is 3 cm higher than planned
+    lift = min(s[0] for s in ref.schedule.swings[foot] if s[0] > td)
+    grid_t = np.arange(0.0, ref.duration, 0.005)
+    before = [ref.sample(t).copy() for t in grid_t]
+    revision = ref.revision
+    assert not ref.land_early(t_land, other, z)  # the other foot is not swinging
+    assert ref.land_early(t_land, foot, z)
+    assert ref.revision == revision + 1
+    assert ref.landed_early(foot, t_land) and not ref.landed_early(foot, lift)
+    assert not ref.land_early(t_land + 0.01, foot, z)  # once per swing
+    clamped = 0
+    for t, b in zip(grid_t, before):
+        s = ref.sample(t)
+        np.testing.assert_array_equal(s.com_pos, b.com_pos)
+        np.testing.assert_array_equal(s._feet[:, other], b._feet[:, other])
+        np.testing.assert_array_equal(s.foot_pos[foot, 0:2], b.foot_pos[foot, 0:2])
+        if t_land <= t < lift and b.foot_pos[foot, 2] < z:
+            clamped += 1
+            assert s.foot_pos[foot, 2] == z and s.foot_vel[foot, 2] == 0.0 and s.foot_acc[foot, 2] == 0.0
+        else:
+            np.testing.assert_array_equal(s._feet[:, foot], b._feet[:, foot])
+    assert clamped > 0.9 * (lift - t_land) / 0.005  # the rest of the swing and the whole stance
+    with pytest.raises(ValueError, match="land_early.z"):
+        ref.land_early(t_land, foot, math.nan)
+
+
+def test_land_early_ends_at_relocation_and_follows_a_replan() -> None:
+    cfg = GaitConfig(n_steps=6)
+    make = lambda: WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])  # noqa: E731
+    ref = make()
+    foot, lo, td = _first_swing(ref)
+    lift = min(s[0] for s in ref.schedule.swings[foot] if s[0] > td)
+    ref.land_early(lo + 0.8 * (td - lo), foot, 0.05)
+    # the measured pose at the start of the lift-off transition replaces the floor
+    t_r = lift - 0.05
+    assert ref.relocate_stance_foot(t_r, foot, FootPose.from_arrays(np.array([0.15, 0.1, 0.02])))
+    assert not ref.landed_early(foot, t_r)
+    assert ref.sample(t_r).foot_pos[foot, 2] == pytest.approx(0.02)
+    # a replan that delays the next lift-off keeps the floor until the new one
+    ref = make()
+    ref.land_early(lo + 0.8 * (td - lo), foot, 0.05)
+    assert ref.replan(td + 0.01, t_ss=1.0, t_ds=0.5)
+    new_lift = min(s[0] for s in ref.schedule.swings[foot] if s[0] > td)
+    assert new_lift > lift
+    assert ref.landed_early(foot, new_lift - 0.01) and not ref.landed_early(foot, new_lift)
+    assert ref.sample(new_lift - 0.01).foot_pos[foot, 2] == 0.05

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from toro_gym.constants import GRAVITY, TOTAL_MASS
+from toro_gym.constants import CONTROL_DT, GRAVITY, LEFT, RIGHT, TOTAL_MASS
 from toro_gym.scenarios import default_config
 from toro_gym.sim import ClosedLoop, Push, SimConfig, run_closed_loop
 
@@ -173,3 +173,34 @@ def test_mpc_preparation_ahead_changes_nothing():
     assert a.mpc.solves == b.mpc.solves > 70
     np.testing.assert_allclose(a.data.qpos, b.data.qpos, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.wbc.out.tau, b.wbc.out.tau, rtol=0, atol=1e-6)
+
+
+def _swing_impulse(early_touchdown: bool, seconds: float = 14.0) -> tuple[float, int, bool]:
+    """The paper's mattress walk with the mattress 0.6 m ahead: the normal-force impulse the feet take
+    while the plan has them in swing (N s), the number of early landings, and whether it fell."""
+    base = default_config("mattress", seconds)
+    cfg = dataclasses.replace(
+        base, terrain=dataclasses.replace(base.terrain, mattress_start=0.6), early_touchdown=early_touchdown
+    )
+    loop = ClosedLoop(cfg, seed=0)
+    impulse, landings, landed = 0.0, 0, [False, False]
+    while loop.t < seconds and not loop.fell():
+        loop.tick()
+        swinging = ~loop.sample.contact
+        impulse += float(np.clip(loop.ft_wrench[swinging, 2], 0.0, None).sum()) * CONTROL_DT
+        for i in (LEFT, RIGHT):
+            now = loop.reference.landed_early(i, loop.t)
+            landings += now and not landed[i]
+            landed[i] = now
+    return impulse, landings, loop.fell()
+
+
+def test_early_touchdown_stops_pushing_the_swing_foot_into_the_mattress():
+    """The plan has no idea of the mattress's 8 cm: its swing feet meet the foam before their planned
+    touchdown. Stopped at the measured contact, they take a fraction of the normal-force impulse that
+    the swing impedance otherwise pushes them into the foam with."""
+    on, landings, fell_on = _swing_impulse(True)
+    off, none, fell_off = _swing_impulse(False)
+    assert landings >= 2 and none == 0
+    assert not fell_on and not fell_off
+    assert on < 0.4 * off

@@ -113,6 +113,15 @@ class SimConfig:
     """At the start of each lift-off transition, move the stance foot's reference to its measured
     pose, so the swing starts where the foot really is (sunk into foam, slipped) instead of pulling
     it back to the planned foothold (``WalkingReference.relocate_stance_foot``)."""
+    early_touchdown: bool = True
+    """A descending swing foot whose F/T sensor measures contact before the planned touchdown stops
+    there (``WalkingReference.land_early``). The robot knows nothing of the terrain: without this, a
+    foot that meets ground higher than planned (the mattress's top, 8 cm up) is pushed on into it by
+    the swing impedance, about 230 N for the last 0.25 s of the swing onto the mattress (measured),
+    a vertical force at the swing foot's lateral offset that the stance foot on foam cannot balance:
+    the CoM lags its reference laterally by up to 16 mm and the pelvis rolls 16 degrees every step."""
+    touchdown_force: float = 50.0
+    """Early-touchdown threshold: the measured normal force above its value at the swing's apex, N."""
     momentum_estimator: str = "kinematic"
     """Where the MPC's momentum state comes from: ``"kinematic"`` (pinocchio's centroidal map at the
     measured state) or ``"kf"`` (the momentum Kalman filter fusing it with the ankle F/T wrenches)."""
@@ -128,6 +137,7 @@ class SimConfig:
         check_range(o, "ft_noise_torque", self.ft_noise_torque, 0.0, 10.0, "N m")
         check_range(o, "ft_bias_force", self.ft_bias_force, -200.0, 200.0, "N")
         check_choice(o, "momentum_estimator", self.momentum_estimator, ("kinematic", "kf"))
+        check_range(o, "touchdown_force", self.touchdown_force, 1.0, 1000.0, "N")
 
 
 class ClosedLoop:
@@ -212,6 +222,7 @@ class ClosedLoop:
             self.kf = MomentumKF(MomentumKFConfig(mass=self.dyn.mass))
             self.kf.reset(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
         self._prev_weight = self.sample.contact_weight.copy()
+        self._ft_apex = np.zeros(2)  # each swing foot's F/T normal force while it rises (in the air)
         self.com_ref = self.sample.com_pos.copy()
         """The walking reference's CoM position at the last tick (what the metrics compare to)."""
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
@@ -281,6 +292,8 @@ class ClosedLoop:
         self.reference.sample(self.t, self.sample)
         if self.cfg.swing_from_measured and self._relocate_lifting_feet():
             self.reference.sample(self.t, self.sample)
+        if self.cfg.early_touchdown and self._land_early_feet():
+            self.reference.sample(self.t, self.sample)
         self.com_ref[:] = self.sample.com_pos  # the planner's, before the MPC shapes it
         mpc = self.mpc
         if mpc is None:
@@ -316,6 +329,20 @@ class ClosedLoop:
                 moved |= self.reference.relocate_stance_foot(self.t, i, pose)
         self._prev_weight[:] = w
         return moved
+
+    def _land_early_feet(self) -> bool:
+        """Stop a descending swing foot that measures contact above its planned height."""
+        s, fz = self.sample, self.ft_wrench[:, 2]
+        landed = False
+        for i in (LEFT, RIGHT):
+            if s.contact[i]:
+                continue
+            if s.foot_vel[i, 2] >= 0.0:  # rising: the reading in the air (bias, noise) is the zero
+                self._ft_apex[i] = fz[i]
+            elif (fz[i] - self._ft_apex[i] > self.cfg.touchdown_force
+                  and self.dyn.p_feet[i, 2] > s.foot_pos[i, 2]):
+                landed |= self.reference.land_early(self.t, i, float(self.dyn.p_feet[i, 2]))
+        return landed
 
     def _apply_pushes(self) -> None:
         f = self.data.xfrc_applied[self.torso_id]

@@ -203,11 +203,12 @@ class WalkingReference:
                 self._stat_blocks[foot].append(block)
         self._ss = [float(cfg.t_ss)] * n
         self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
+        self._floors: list[list[float] | None] = [None, None]  # per foot: [z, t_from, t_cut, t_until]
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
-        """Incremented whenever the reference changes (:meth:`replan`, :meth:`relocate_stance_foot`):
-        samples taken at an older revision are stale."""
+        """Incremented whenever the reference changes (:meth:`replan`, :meth:`relocate_stance_foot`,
+        :meth:`land_early`): samples taken at an older revision are stale."""
         # sampling scratch
         self._basis = np.zeros((3, 6))
         self._tmp = np.zeros((3, 6))
@@ -256,6 +257,16 @@ class WalkingReference:
         )
         self._phase_starts = sched.starts
         self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
+        for foot in (LEFT, RIGHT):
+            self._set_floor_end(foot)
+
+    def _set_floor_end(self, foot: int) -> None:
+        """An early landing's floor lasts until the foot's next lift-off (in the current schedule) or
+        until its stance is relocated, whichever comes first."""
+        fl = self._floors[foot]
+        if fl is not None:
+            lift = next((lo for lo, _, _ in self.schedule.swings[foot] if lo > fl[1]), math.inf)
+            fl[3] = min(fl[2], lift)
 
     def _foot_timeline(self, foot: int) -> tuple[list[float], list[tuple]]:
         """Pieces of one foot: stationary (contact) and swing (up, down), with start times."""
@@ -381,6 +392,9 @@ class WalkingReference:
         if n >= len(swings) or swings[n][0] <= t_now:
             return False
         k = swings[n][2]
+        if self._floors[foot] is not None and self._floors[foot][1] <= t_now:
+            self._floors[foot][2] = t_now  # the measured pose replaces the early landing's floor
+            self._set_floor_end(foot)
         block = self._stat_blocks[foot][n]
         block[0] = pose.pos
         block[3] = pose.rpy
@@ -392,6 +406,29 @@ class WalkingReference:
         self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
         self.revision += 1
         return True
+
+    def land_early(self, t_now: float, foot: int, z: float) -> bool:
+        """End the descent of swing foot ``foot`` at height ``z``: it met the ground (measured contact)
+        before its planned touchdown, higher than planned. From ``t_now`` until its next lift-off
+        (or :meth:`relocate_stance_foot`) the foot's reference height is at least ``z``, with zero
+        vertical velocity and acceleration where that floor applies, so the swing impedance stops
+        pushing the foot into the ground; the horizontal reference, the timing, the VRP and the CoM
+        reference are unchanged. Returns False (and changes nothing) unless ``foot`` is swinging at
+        ``t_now`` and has not landed early in this swing already."""
+        if not math.isfinite(z):
+            raise ValueError(f"WalkingReference.land_early.z = {z!r}: must be finite")
+        swinging = any(lo <= t_now < td for lo, td, _ in self.schedule.swings[foot])
+        if not swinging or self.landed_early(foot, t_now):
+            return False
+        self._floors[foot] = [float(z), float(t_now), math.inf, math.inf]
+        self._set_floor_end(foot)
+        self.revision += 1
+        return True
+
+    def landed_early(self, foot: int, t: float) -> bool:
+        """Whether an early landing's floor applies to ``foot`` at ``t``."""
+        fl = self._floors[foot]
+        return fl is not None and fl[1] <= t < fl[3]
 
     # ------------------------------------------------------------------ sampling
     def sample(self, t: float, out: ReferenceSample | None = None) -> ReferenceSample:
@@ -434,6 +471,11 @@ class WalkingReference:
                 out.contact[foot] = False
                 out.contact_weight[foot] = 0.0
                 self._swing_into(e, tc, feet, foot)
+            fl = self._floors[foot]
+            if fl is not None and fl[1] <= tc < fl[3] and feet[0, foot, 2] < fl[0]:
+                feet[0, foot, 2] = fl[0]
+                feet[1, foot, 2] = 0.0
+                feet[2, foot, 2] = 0.0
         return out
 
     def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int) -> None:
