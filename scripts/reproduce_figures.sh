@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces every controller figure quoted in the README (writes out/final/). About 30 min on 2 cores.
+# Reproduces every controller figure quoted in the README (writes out/final/). About 10 min on 2 cores, the benchmark included.
 set -u
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 source scripts/setup.sh
@@ -13,6 +13,7 @@ $R --terrain flat --seconds 22 --no-wrench-transition --json $O/flat_notrans.jso
 $R --terrain flat --seconds 22 --no-mpc --no-wrench-transition --json $O/flat_nompc_notrans.json
 for t in grass rough gravel; do $R --terrain $t --seconds 26 --json $O/$t.json --plots $O/$t; done
 $R --terrain mattress --seconds 72 --json $O/mattress.json --plots $O/mattress
+$R --terrain mattress --seconds 72 --no-early-touchdown --json $O/mattress_noearly.json --plots $O/mattress_noearly
 $R --terrain mattress --seconds 72 --no-mpc --json $O/mattress_nompc.json --plots $O/mattress_nompc
 $R --terrain mattress --seconds 72 --no-stabilization --json $O/mattress_nostab.json --plots $O/mattress_nostab
 $R --terrain mattress --seconds 72 --no-mpc --no-stabilization --json $O/mattress_nompc_nostab.json \

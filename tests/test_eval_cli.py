@@ -12,7 +12,7 @@ from toro_gym.scenarios import GAITS, default_config
 ROLLOUT_KEYS = {
     "terrain", "seed", "sim_seconds", "fell", "fall_time_s", "distance_m", "mean_speed_mps", "steps_taken",
     "dcm_err_mean_mm", "dcm_err_max_mm", "com_err_mean_mm", "com_err_max_mm", "touchdown_err_max_cm",
-    "tau_max_jump_Nm", "stance_foot_angvel_rms", "stance_foot_vel_rms", "qp_nonoptimal",
+    "tau_max_jump_Nm", "stance_foot_angvel_rms", "stance_foot_vel_rms", "waist_tilt_max_deg", "qp_nonoptimal",
     "torque_clipped_ticks", "controller_us_median", "controller_us_p99", "rtf",
 }
 

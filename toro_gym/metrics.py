@@ -5,6 +5,7 @@ The metric names are the contract of ``python -m eval.rollout --json`` (see READ
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,8 @@ class Recorder:
         self.cop = np.zeros((n, 2))
         self.vrp_ref = np.zeros((n, 3))
         self.angmom = np.zeros((n, 3))
+        self.waist_cos_tilt = np.zeros(n)
+        """Cosine of the waist's tilt: the angle between its z axis and the world's."""
         self.f_grf = np.zeros((n, 2, 6))
         self.tau = np.zeros((n, self.n_tau))
         self.controller_us = np.zeros(n)
@@ -63,6 +66,7 @@ class Recorder:
         self.cop[k] = measured_cop(loop.ft_wrench, dyn.p_feet, ref.contact)
         self.vrp_ref[k] = ref.vrp
         self.angmom[k] = dyn.h_g[3:6]
+        self.waist_cos_tilt[k] = dyn.R_c[2, 2]
         self.f_grf[k] = out.f_grf
         self.tau[k] = out.tau[loop.torque_idx]
         self.controller_us[k] = loop.last_controller_us
@@ -140,6 +144,8 @@ def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: 
         "tau_max_jump_Nm": tau_jump,
         "stance_foot_angvel_rms": _rms_norm(stance_w),
         "stance_foot_vel_rms": _rms_norm(stance_v),
+        "waist_tilt_max_deg": math.degrees(math.acos(min(1.0, max(-1.0, float(
+            rec.view("waist_cos_tilt").min()))))) if k else 0.0,
         "qp_nonoptimal": int(np.count_nonzero(rec.view("qp_nonoptimal"))),
         "torque_clipped_ticks": int(np.count_nonzero(rec.view("clipped"))),
         "controller_us_median": float(np.median(us)) if k else 0.0,
