@@ -110,9 +110,10 @@ class SimConfig:
     ft_bias_force: float = 0.0
     """Constant offset of each ankle F/T's vertical force (a calibration error), N."""
     swing_from_measured: bool = True
-    """At the start of each lift-off transition, move the stance foot's reference to its measured
-    pose, so the swing starts where the foot really is (sunk into foam, slipped) instead of pulling
-    it back to the planned foothold (``WalkingReference.relocate_stance_foot``)."""
+    """At the start of each lift-off transition (one tick later on an MPC solve tick), move the stance
+    foot's reference to its measured pose, so the swing starts where the foot really is (sunk into
+    foam, slipped) instead of pulling it back to the planned foothold
+    (``WalkingReference.relocate_stance_foot``)."""
     early_touchdown: bool = True
     """A descending swing foot whose F/T sensor measures contact before the planned touchdown stops
     there (``WalkingReference.land_early``). The robot knows nothing of the terrain: without this, a
@@ -318,16 +319,23 @@ class ClosedLoop:
             self.diverged = True
 
     def _relocate_lifting_feet(self) -> bool:
-        """Relocate a stance foot whose lift-off transition starts now (its contact weight just left 1)."""
+        """Relocate a stance foot whose lift-off transition has started (its contact weight left 1).
+        Not on an MPC solve tick: the reference change would void the solve's preparation, done on
+        the ticks before, and the solve tick would redo all of it (the paper's gait times are
+        multiples of the MPC interval, so every lift-off transition starts on a solve tick); the
+        relocation then waits one tick, the foot still bearing 99 % of its stance wrench."""
         w = self.sample.contact_weight
+        solve_tick = self.mpc is not None and self.mpc.due(self.tick_count)
         moved = False
         for i in (LEFT, RIGHT):
             if self._prev_weight[i] >= 1.0 and w[i] < 1.0 and self.sample.contact[i]:
+                if solve_tick:
+                    continue  # the weight stays "1" for the next tick's test
                 R = self.dyn.R_feet[i]
                 rpy = (math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))), yaw_of(R))
                 pose = FootPose.from_arrays(self.dyn.p_feet[i], rpy=rpy)
                 moved |= self.reference.relocate_stance_foot(self.t, i, pose)
-        self._prev_weight[:] = w
+            self._prev_weight[i] = w[i]
         return moved
 
     def _land_early_feet(self) -> bool:
