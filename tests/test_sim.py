@@ -162,15 +162,21 @@ def test_read_state_matches_the_simulator_state():
 
 def test_mpc_preparation_ahead_changes_nothing():
     """Spreading each MPC solve's preparation over the ticks before it (the default) gives the same
-    closed loop, to rounding, as solving it all on the solve tick (what the env does)."""
-    cfg = default_config("flat", 3.0)
+    closed loop, to rounding, as solving it all on the solve tick (what the env does); walking, no
+    solve tick but the first redoes the preparation (the lift-off relocations wait for the tick
+    after a solve)."""
+    cfg = default_config("flat", 4.0)
     loops = [ClosedLoop(cfg, seed=0), ClosedLoop(cfg, seed=0)]
     loops[1].prepare_ahead = False
-    for _ in range(1500):
+    on_solve_tick = []
+    prepare = loops[0].mpc.prepare
+    loops[0].mpc.prepare = lambda t, *args, **kw: (on_solve_tick.append(t), prepare(t, *args, **kw))[1]
+    for _ in range(3000):
         for loop in loops:
             loop.tick()
     a, b = loops
-    assert a.mpc.solves == b.mpc.solves > 70
+    assert a.mpc.solves == b.mpc.solves > 140
+    assert a.reference.revision >= 2 and on_solve_tick == [0.0]
     np.testing.assert_allclose(a.data.qpos, b.data.qpos, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.wbc.out.tau, b.wbc.out.tau, rtol=0, atol=1e-6)
 
