@@ -501,7 +501,10 @@ def test_land_early_holds_the_foot_at_the_contact_height_until_its_next_lift_off
 
 def test_land_early_ends_at_relocation_and_follows_a_replan() -> None:
     cfg = GaitConfig(n_steps=6)
-    make = lambda: WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])  # noqa: E731
+
+    def make() -> WalkingReference:
+        return WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+
     ref = make()
     foot, lo, td = _first_swing(ref)
     lift = min(s[0] for s in ref.schedule.swings[foot] if s[0] > td)

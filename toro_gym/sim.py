@@ -120,7 +120,8 @@ class SimConfig:
     foot that meets ground higher than planned (the mattress's top, 8 cm up) is pushed on into it by
     the swing impedance, about 230 N for the last 0.25 s of the swing onto the mattress (measured),
     a vertical force at the swing foot's lateral offset that the stance foot on foam cannot balance:
-    the CoM lags its reference laterally by up to 16 mm and the pelvis rolls 16 degrees every step."""
+    the CoM lags its reference laterally by up to 17.5 mm and the waist tilts up to 18.6 degrees
+    (``eval.rollout --terrain mattress --seconds 72 --no-early-touchdown``)."""
     touchdown_force: float = 50.0
     """Early-touchdown threshold: the measured normal force above its value at the swing's apex, N."""
     momentum_estimator: str = "kinematic"
