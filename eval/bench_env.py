@@ -1,10 +1,12 @@
 """Throughput of the walking env: env steps per second and simulated seconds per wall second, in one
 process and with one worker per core, and the policy rate's effect.
 
-    python -m eval.bench_env [--json out/bench_env.json] [--quick]
+    python -m eval.bench_env [--json out/bench_env.json] [--quick] [--no-pin]
 
 Random actions (what a training run starts with: a replan and new MPC weights every step) on
-``toro_gym/WalkFlat-v0``; resets are timed apart. The host's load average is reported with the
+``toro_gym/WalkFlat-v0``; resets are timed apart. The all-cores figure pins worker i to core i
+(:mod:`toro_gym.envs.vector`; ``--no-pin`` leaves them to the scheduler) and interleaves its
+measurement with one worker's (:func:`all_cores_figures`). The host's load average is reported with the
 figures: other jobs on the same cores slow every wall-clock number here; ``env_sim_rtf_1proc_cpu``
 (simulated seconds per CPU second of the process) is what one idle core would give.
 """
@@ -19,8 +21,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import toro_gym  # noqa: F401  (registers the ids)
+import toro_gym
 from eval._io import emit_json
+from toro_gym.envs.vector import EnvFactory, available_cores
 
 ENV_ID = "toro_gym/WalkFlat-v0"
 FRAME_SECONDS = {"mattress": 26.0}
@@ -66,25 +69,45 @@ def policy_rate_figures(seconds: float) -> dict[str, float]:
     return out
 
 
-def all_cores_figures(seconds: float, workers: int) -> dict[str, float]:
-    """One env per worker process (gymnasium ``AsyncVectorEnv``, forkserver), random actions."""
-    envs = gym.make_vec(
-        ENV_ID, num_envs=workers, vectorization_mode="async", vector_kwargs={"context": "forkserver"},
-        episode_seconds=max(seconds, 2.0),
+def _vector_env(workers: int, seconds: float, pin: bool) -> gym.vector.AsyncVectorEnv:
+    """``workers`` env processes (``AsyncVectorEnv``, forkserver), worker i pinned to core i when
+    ``pin``, reset and warmed up (the first steps of a process load the compiled kernels)."""
+    kw = {"episode_seconds": max(seconds, 2.0)}
+    envs = gym.vector.AsyncVectorEnv(
+        [EnvFactory(ENV_ID, kw, ignore_sigint=False, core=i if pin else None) for i in range(workers)],
+        context="forkserver",
     )
+    envs.reset(seed=0)
+    envs.action_space.seed(0)
+    for _ in range(10):
+        envs.step(envs.action_space.sample())
+    return envs
+
+
+def all_cores_figures(seconds: float, workers: int, rounds: int = 20, pin: bool = True) -> dict[str, float]:
+    """Random-action steps/s of one env per worker process against one worker, and their ratio.
+
+    Both vector envs are built first and then stepped in alternating blocks of ``seconds / rounds``
+    simulated seconds (each of ``seconds`` in all): the machine's speed drifts by 20-30 % between
+    minutes, so measuring one after the other put that drift into the ratio (1.43-2.01 on 2 cores
+    for the same code); interleaved blocks see the same machine. An idle vector env costs nothing."""
+    envs = {1: _vector_env(1, seconds, pin), workers: _vector_env(workers, seconds, pin)}
+    block = max(1, round(seconds / rounds / toro_gym.WALK_POLICY_DT))
+    wall = dict.fromkeys(envs, 0.0)
     try:
-        envs.reset(seed=0)
-        envs.action_space.seed(0)
-        for _ in range(10):  # warm-up: the workers load the compiled kernels on their first steps
-            envs.step(envs.action_space.sample())
-        n = round(seconds / 0.02)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            envs.step(envs.action_space.sample())
-        wall = time.perf_counter() - t0
+        for _ in range(rounds):
+            for w, e in envs.items():
+                t0 = time.perf_counter()
+                for _ in range(block):
+                    e.step(e.action_space.sample())
+                wall[w] += time.perf_counter() - t0
     finally:
-        envs.close()
-    return {"env_steps_per_s_all_cores": n * workers / wall, "env_workers": float(workers)}
+        for e in envs.values():
+            e.close()
+    steps = {w: rounds * block * w / wall[w] for w in envs}
+    return {"env_steps_per_s_all_cores": steps[workers], "env_steps_per_s_1worker": steps[1],
+            "env_scaling_all_cores": steps[workers] / steps[1], "env_workers": float(workers),
+            "env_workers_pinned": float(pin)}
 
 
 def _zero_action_episode(task: tuple[str, dict, int]) -> tuple[bool, float, str]:
@@ -146,9 +169,9 @@ def render_frames(
     return paths
 
 
-def env_figures(seconds: float = 10.0, workers: int | None = None) -> dict[str, float]:
+def env_figures(seconds: float = 10.0, workers: int | None = None, pin: bool = True) -> dict[str, float]:
     """The env's throughput figures (see the module docstring); ``seconds`` simulated per measurement."""
-    workers = workers or os.cpu_count() or 1
+    workers = workers or len(available_cores())
     load_before = os.getloadavg()[0]
     env = gym.make(ENV_ID, episode_seconds=max(seconds, 2.0))
     one = _run(env, seconds)
@@ -159,12 +182,7 @@ def env_figures(seconds: float = 10.0, workers: int | None = None) -> dict[str, 
         "env_sim_rtf_1proc_cpu": one["rtf_cpu"],
         "env_reset_s": one["reset_s"],
     }
-    # scaling: N workers against 1 worker through the same vector env, measured back to back (the
-    # machine's speed drifts by 20-30 % between minutes, more than the in-process figure's overhead)
-    one_worker = all_cores_figures(seconds, 1)["env_steps_per_s_all_cores"]
-    figures.update(all_cores_figures(seconds, workers))
-    figures["env_steps_per_s_1worker"] = one_worker
-    figures["env_scaling_all_cores"] = figures["env_steps_per_s_all_cores"] / one_worker
+    figures.update(all_cores_figures(seconds, workers, pin=pin))
     figures.update(policy_rate_figures(seconds / 2))
     figures["load_avg_1min_before"] = load_before
     figures["load_avg_1min_after"] = os.getloadavg()[0]
@@ -177,12 +195,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="2 simulated seconds per measurement (a smoke run)")
     p.add_argument("--fall-episodes", type=int, default=0,
                    help="also measure the baseline fall rate with the challenge on, over this many seeds")
+    p.add_argument("--no-pin", action="store_true",
+                   help="leave the all-cores workers to the scheduler (default: worker i on core i)")
     p.add_argument("--frames", type=Path, default=None, help="write one rendered frame per terrain here")
     args = p.parse_args(argv)
     if args.frames is not None:
         for path in render_frames(args.frames):
             print(path)
-    figures = env_figures(seconds=2.0 if args.quick else 10.0)
+    figures = env_figures(seconds=2.0 if args.quick else 10.0, pin=not args.no_pin)
     if args.fall_episodes > 0:
         figures.update(fall_rate_figures(args.fall_episodes))
     figures = {k: float(np.round(v, 4)) for k, v in figures.items()}

@@ -84,7 +84,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
-    from train.ppo import make_kwargs
+    from toro_gym.envs.vector import make_kwargs
 
     kw = dict(task["env_kwargs"])
     if task["seconds"] is not None:

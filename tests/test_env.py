@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import subprocess
 import sys
 import textwrap
@@ -387,3 +388,26 @@ def test_sb3_subproc_vec_env_spawn_and_forkserver_and_async_forkserver(tmp_path)
     path.write_text(script)
     res = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert res.returncode == 0 and "vec ok" in res.stdout, res.stderr[-3000:]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
+def test_env_factory_pins_each_worker_to_its_core_and_never_the_main_process():
+    from toro_gym.envs.vector import EnvFactory, available_cores
+
+    cores = available_cores()
+    before = os.sched_getaffinity(0)
+    envs = gym.vector.AsyncVectorEnv(
+        [EnvFactory("toro_gym/WalkFlat-v0", {"episode_seconds": 1.0}, ignore_sigint=False, core=i)
+         for i in range(3)],
+        context="forkserver",
+    )
+    try:
+        # the first env, built in this process to read the spaces, left this process's affinity alone
+        assert os.sched_getaffinity(0) == before
+        pinned = [os.sched_getaffinity(p.pid) for p in envs.processes]
+        assert pinned == [{cores[i % len(cores)]} for i in range(3)]
+        obs, _ = envs.reset(seed=0)
+        envs.step(np.zeros((3, 7), np.float32))
+        assert np.isfinite(obs).all()
+    finally:
+        envs.close()

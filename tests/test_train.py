@@ -23,6 +23,8 @@ import numpy as np
 import pytest
 import yaml
 
+from toro_gym.envs.vector import make_kwargs
+
 ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -108,11 +110,11 @@ def test_rl_zoo3_hyperparameters_are_the_script_defaults():
 
 
 def test_episode_seconds_lengthen_the_time_limit():
-    kw = ppo.make_kwargs({"episode_seconds": 30.0})
+    kw = make_kwargs({"episode_seconds": 30.0})
     env = gym.make("toro_gym/WalkFlat-v0", **kw)
     assert env.spec.max_episode_steps * env.unwrapped.policy_dt == pytest.approx(30.0)
     for seconds in (0.0123, 0.015):  # not and exactly a multiple of policy_dt
-        kw = ppo.make_kwargs({"episode_seconds": seconds, "policy_dt": 0.005})
+        kw = make_kwargs({"episode_seconds": seconds, "policy_dt": 0.005})
         env = gym.make("toro_gym/WalkFlat-v0", **kw)
         env.reset(seed=0)
         steps, done = 0, False
@@ -121,7 +123,7 @@ def test_episode_seconds_lengthen_the_time_limit():
             steps, done = steps + 1, terminated or truncated
         assert steps == env.spec.max_episode_steps == 3
         assert info["sim_time_s"] >= seconds - 0.0005  # the episode ran its full length: no early cut
-    assert ppo.make_kwargs({"terrain": "grass"}) == {"terrain": "grass"}
+    assert make_kwargs({"terrain": "grass"}) == {"terrain": "grass"}
 
 
 # ---------------------------------------------------------------------------- policy and files

@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 import toro_gym
 from toro_gym._validate import check_choice, check_range
+from toro_gym.envs.vector import EnvFactory, available_cores
 from toro_gym.envs.walk import ACTION_NAMES, REWARD_TERMS
 
 ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
@@ -270,35 +271,11 @@ FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_i
 
 
 # ---------------------------------------------------------------------------- environments
-def make_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """``gym.make`` keyword arguments: ``env_kwargs`` plus, when they set ``episode_seconds``, a
-    ``max_episode_steps`` that lets the episode run its full length."""
-    kw = dict(env_kwargs)
-    if "episode_seconds" in kw and "max_episode_steps" not in kw:
-        dt = kw.get("policy_dt", toro_gym.WALK_POLICY_DT)
-        kw["max_episode_steps"] = math.ceil(kw["episode_seconds"] / dt - 1e-9)
-    return kw
-
-
-class EnvFactory:
-    """Picklable env constructor for SubprocVecEnv workers. The worker ignores SIGINT: Ctrl-C reaches
-    the whole process group, and only the learner should react (by saving a checkpoint)."""
-
-    def __init__(self, env_id: str, env_kwargs: dict[str, Any], ignore_sigint: bool):
-        self.env_id, self.kwargs, self.ignore_sigint = env_id, make_kwargs(env_kwargs), ignore_sigint
-
-    def __call__(self) -> gym.Env:
-        if self.ignore_sigint:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        import toro_gym  # noqa: F401  (registers the ids in a fresh worker process)
-
-        return gym.make(self.env_id, **self.kwargs)
-
-
 def make_vec_env(cfg: TrainConfig, n: int) -> VecEnv:
     """``n`` envs (subprocesses unless ``cfg.vec_env == 'dummy'`` or ``n == 1``) with episode statistics."""
     subproc = cfg.vec_env == "subproc" and n > 1
-    fns = [EnvFactory(cfg.env_id, cfg.env_kwargs, ignore_sigint=subproc) for _ in range(n)]
+    fns = [EnvFactory(cfg.env_id, cfg.env_kwargs, ignore_sigint=subproc, core=i if subproc else None)
+           for i in range(n)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if subproc else DummyVecEnv(fns)
     return VecMonitor(venv)
 
@@ -316,13 +293,6 @@ def close_vec_env(venv: VecEnv, graceful: bool) -> None:
     for proc in inner.processes:
         proc.join(timeout=10)
     inner.closed = True
-
-
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 # ---------------------------------------------------------------------------- atomic files
@@ -691,7 +661,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     elif latest_checkpoint(ckpt_dir) is not None:
         raise RunError(f"{cfg.out} already holds a run: pass --resume to continue it, or another --out")
     torch.set_num_threads(cfg.torch_threads)
-    n = cfg.n_envs or available_cores()
+    n = cfg.n_envs or len(available_cores())
     cfg = dataclasses.replace(cfg, n_envs=n)
     tb = cfg.out / "tb"
     venv = make_vec_env(cfg, n)
