@@ -12,9 +12,11 @@ processes; the result depends only on the seeds, not on the worker count.
 
 The JSON is ``{terrain: {"baseline": {...}, "policy": {...}}}`` with ``fall_rate``, ``fall_rate_ci95``
 (Wilson), ``distance_m_mean``, ``dcm_err_mean_mm`` [x, y], ``com_err_mean_mm`` [x, y],
-``tau_max_jump_Nm_mean``, ``energy_J_mean``, ``episodes`` and, per episode, ``per_episode``; the
-resolved arguments go beside it (``<json>.config.json``). ``--report DIR`` writes ``report.md``,
-``fall_rate.png``, ``distance.png`` and a video of one policy episode on the mixed course.
+``tau_max_jump_Nm_mean``, ``energy_J_mean``, ``episodes`` and, per episode, ``per_episode``; with both
+controllers run, each controller's ``distance_matched`` holds its falls on the stretch of the
+course both walked (:func:`distance_matched`); the resolved arguments go beside it
+(``<json>.config.json``). ``--report DIR`` writes ``report.md``, ``fall_rate.png``, ``distance.png`` and
+a video of one policy episode on the mixed course.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ VIDEO_SIZE = (480, 360)
 """Video frame width, height, px."""
 Z95 = 1.959963984540054
 """Two-sided 95 % standard-normal quantile."""
+MATCH_TOLERANCE_M = 0.15
+"""How far beyond the other controller's end a fall still counts as on the common stretch (one
+step of the mixed course), m; see :func:`distance_matched`."""
 
 
 def env_id(terrain: str) -> str:
@@ -153,6 +158,33 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def distance_matched(baseline: list[dict[str, Any]], policy: list[dict[str, Any]],
+                     tolerance_m: float = MATCH_TOLERANCE_M) -> dict[str, Any]:
+    """Falls on the stretch of the course both controllers walked, seed by seed.
+
+    A slower gait covers less of the course in an episode's fixed time, and on the mixed course
+    meets fewer of its patches: its fall rate drops although it crosses nothing better. Here
+    controller k fell *within the common stretch* of a seed when it fell at a distance no more than
+    ``tolerance_m`` (a step) beyond where the other's episode ended (by a fall or the time limit).
+    Returns the per-kind rate with its Wilson interval and the paired counts."""
+    if [e["seed"] for e in baseline] != [e["seed"] for e in policy]:
+        raise ValueError("distance_matched: the baseline and policy episodes must have the same seeds")
+    fell = {"baseline": [], "policy": []}
+    for b, p in zip(baseline, policy):
+        fell["baseline"].append(bool(b["fell"]) and b["distance_m"] <= p["distance_m"] + tolerance_m)
+        fell["policy"].append(bool(p["fell"]) and p["distance_m"] <= b["distance_m"] + tolerance_m)
+    n = len(baseline)
+    out: dict[str, Any] = {"tolerance_m": tolerance_m, "episodes": n}
+    for k, f in fell.items():
+        out[k] = {"fall_rate": sum(f) / n if n else 0.0, "fall_rate_ci95": wilson_interval(sum(f), n),
+                  "falls": sum(f)}
+    both = [bool(b["fell"]) and bool(p["fell"]) for b, p in zip(baseline, policy)]
+    out["both_fell"] = sum(both)
+    out["baseline_only_fell"] = sum(bool(b["fell"]) for b in baseline) - sum(both)
+    out["policy_only_fell"] = sum(bool(p["fell"]) for p in policy) - sum(both)
+    return out
+
+
 def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[str, ...] = WALK_TERRAINS,
             seconds: float | None = None, workers: int = 2, video: Path | None = None,
             env_overrides: dict[str, Any] | None = None, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
@@ -189,6 +221,13 @@ def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[st
         for k in kinds:
             eps = [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
             out[t][k] = summarize(eps)
+        if all(k in out[t] for k in KINDS):
+            dm = distance_matched(out[t]["baseline"]["per_episode"], out[t]["policy"]["per_episode"])
+            for k in KINDS:
+                out[t][k]["distance_matched"] = {
+                    **dm[k], "tolerance_m": dm["tolerance_m"], "both_fell": dm["both_fell"],
+                    "only_this_fell": dm[f"{k}_only_fell"],
+                }
     return out
 
 
@@ -266,6 +305,20 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
                 f"| {_fmt_pair(r['dcm_err_mean_mm'])} | {_fmt_pair(r['com_err_mean_mm'])} "
                 f"| {r['tau_max_jump_Nm_mean']:.1f} | {r['energy_J_mean']:.0f} |"
             )
+    matched = [t for t in terrains if all("distance_matched" in result[t].get(k, {}) for k in KINDS)]
+    if matched:
+        lines += ["", "Falls on the stretch both controllers walked (seed by seed; a fall counts when it "
+                  f"came no more than {MATCH_TOLERANCE_M} m beyond where the other's episode ended): a "
+                  "slower gait meets less of the course in an episode's time.", "",
+                  "| terrain | baseline [95 % CI] | policy [95 % CI] | both fell | baseline only "
+                  "| policy only |",
+                  "|---|---|---|---|---|---|"]
+        for t in matched:
+            dm = {k: result[t][k]["distance_matched"] for k in KINDS}
+            cells = [f"{dm[k]['fall_rate']:.2f} [{dm[k]['fall_rate_ci95'][0]:.2f}, "
+                     f"{dm[k]['fall_rate_ci95'][1]:.2f}]" for k in KINDS]
+            lines.append(f"| {t} | {cells[0]} | {cells[1]} | {dm['baseline']['both_fell']} "
+                         f"| {dm['baseline']['only_this_fell']} | {dm['policy']['only_this_fell']} |")
     repeated = [t for t in terrains if meta["episodes"] > 1 and all(
         _same_episodes(result[t][k]["per_episode"]) for k in KINDS)]
     if repeated:
@@ -338,8 +391,11 @@ def main(argv: list[str] | None = None) -> int:
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     Path(f"{args.json}.config.json").write_text(json.dumps(meta, indent=2) + "\n")
     for t, r in result.items():
-        cols = (f"{k}: fall rate {v['fall_rate']:.2f}, distance {v['distance_m_mean']:.2f} m"
-                for k, v in r.items())
+        cols = [f"{k}: fall rate {r[k]['fall_rate']:.2f}, distance {r[k]['distance_m_mean']:.2f} m"
+                for k in KINDS if k in r]
+        if all("distance_matched" in r.get(k, {}) for k in KINDS):
+            cols.append(f"on the common stretch: {r['baseline']['distance_matched']['fall_rate']:.2f} / "
+                        f"{r['policy']['distance_matched']['fall_rate']:.2f}")
         print(f"{t:9s} " + "   ".join(cols))
     if args.report is not None:
         found = [v for v in (video.with_suffix(".mp4"),) if v.exists()] if video else []

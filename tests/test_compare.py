@@ -62,6 +62,25 @@ def bias_policy(tmp_path_factory):
 
 
 # ---------------------------------------------------------------------------- Wilson interval
+def test_distance_matched_counts_only_falls_on_the_stretch_both_walked():
+    def ep(seed, fell, d):
+        return {"seed": seed, "fell": fell, "distance_m": d}
+
+    base = [ep(0, True, 1.8), ep(1, True, 1.8), ep(2, True, 0.5), ep(3, False, 2.1), ep(4, True, 1.2)]
+    pol = [ep(0, False, 1.6),  # the baseline fell beyond where the slower policy's time ran out
+           ep(1, True, 1.75),  # both fell at the same place (within a step)
+           ep(2, False, 1.7),  # the baseline fell early, the policy walked past that point
+           ep(3, True, 1.0),   # the policy fell where the baseline walked on
+           ep(4, True, 0.4)]   # both fell: the policy first; the baseline walked past 0.4 + 0.15
+    dm = compare.distance_matched(base, pol, tolerance_m=0.15)
+    assert (dm["baseline"]["falls"], dm["policy"]["falls"]) == (2, 3)  # seeds 1, 2 / seeds 1, 3, 4
+    assert dm["baseline"]["fall_rate"] == 0.4
+    assert dm["policy"]["fall_rate_ci95"] == compare.wilson_interval(3, 5)
+    assert (dm["both_fell"], dm["baseline_only_fell"], dm["policy_only_fell"]) == (2, 2, 1)
+    with pytest.raises(ValueError, match="same seeds"):
+        compare.distance_matched(base, pol[::-1])
+
+
 def test_wilson_interval_textbook_values():
     assert compare.wilson_interval(0, 10) == pytest.approx([0.0, 0.2775], abs=1e-4)
     assert compare.wilson_interval(5, 10) == pytest.approx([0.2366, 0.7634], abs=1e-4)
@@ -150,6 +169,7 @@ def test_cli_writes_the_documented_keys_and_the_report(zero_policy, tmp_path):
         for key in PER_KIND_KEYS:
             assert key in r, key
         assert r["episodes"] == 1 and len(r["dcm_err_mean_mm"]) == 2 and len(r["com_err_mean_mm"]) == 2
+        assert r["distance_matched"]["fall_rate"] == r["fall_rate"]  # the same episodes: the same falls
         lo, hi = r["fall_rate_ci95"]
         assert 0.0 <= lo <= r["fall_rate"] <= hi <= 1.0
         assert all(math.isfinite(r[k]) for k in ("distance_m_mean", "tau_max_jump_Nm_mean", "energy_J_mean"))

@@ -99,3 +99,35 @@ def test_early_horizontal_end_lands_vertically_and_stays_c2():
         np.testing.assert_allclose(qp, qm, atol=1e-5)  # differences over 2 h: O(h) terms only
         np.testing.assert_allclose(dp, dm, atol=1e-4)
         np.testing.assert_allclose(ap, am, atol=2e-3)
+
+
+def test_late_horizontal_start_lifts_vertically_first_and_stays_c2():
+    """horizontal_start > 0: x, y, yaw at the lift-off pose until then while z rises; the horizontal
+    motion is one rest-to-rest quintic over [start, end] (its midpoint halfway); C^2 at every boundary."""
+    start = FootPose.from_arrays([0.0, 0.1, 0.0], yaw=0.0)
+    end = FootPose.from_arrays([0.3, 0.15, 0.02], yaw=0.2)
+    sw = SwingTrajectory(start, end, 0.12, apex=0.5, t_start=1.0, duration=1.0, horizontal_end=0.7,
+                         horizontal_start=0.25)
+    assert len(sw.pieces) == 4
+    z_prev = -1.0
+    for t in (1.0, 1.1, 1.2, 1.25):
+        q, qd, _ = sw.evaluate(t)
+        np.testing.assert_allclose(q[[0, 1, 5]], start.as_vector()[[0, 1, 5]], atol=1e-12)
+        np.testing.assert_allclose(qd[[0, 1, 5]], 0.0, atol=1e-10)
+        assert q[2] > z_prev
+        z_prev = q[2]
+    # half way up (the up quintic at half its time, r(1/2) = 1/2) before the foot moves forward
+    np.testing.assert_allclose(sw.evaluate(1.25)[0][2], 0.5 * (0.02 + 0.12), atol=1e-12)
+    mid = sw.evaluate(1.475)[0]
+    halfway = 0.5 * (start.as_vector() + end.as_vector())
+    np.testing.assert_allclose(mid[[0, 1, 5]], halfway[[0, 1, 5]], atol=1e-12)
+    np.testing.assert_allclose(sw.evaluate(2.0)[0], end.as_vector(), atol=1e-12)
+    h = 1e-6
+    for t_b in (1.25, 1.5, 1.7):
+        qm, dm, am = sw.evaluate(t_b - h)
+        qp, dp, ap = sw.evaluate(t_b + h)
+        np.testing.assert_allclose(qp, qm, atol=1e-5)
+        np.testing.assert_allclose(dp, dm, atol=1e-4)
+        np.testing.assert_allclose(ap, am, atol=5e-3)
+    with pytest.raises(ValueError, match="horizontal_start"):
+        SwingTrajectory(start, end, 0.1, apex=0.5, horizontal_start=0.6)

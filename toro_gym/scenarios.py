@@ -15,7 +15,13 @@ env episode and a baseline rollout run the same controller on the same terrain.
 On the mattress and the mixed course the swing foot's horizontal motion ends at 70 % of the swing
 (``GaitConfig.swing_horizontal_end``) so that it lands vertically: with the paper's single quintic
 the toe arrives on a diagonal and catches the mattress's 8 cm edge (measured: the first step onto
-the mattress lands 7 cm short and the robot falls).
+the mattress lands 7 cm short and the robot falls). On the mixed course it also starts at 25 %
+(``GaitConfig.swing_horizontal_start``), so that the foot rises half way before it moves: the
+trailing foot lifts off a few cm behind a mattress patch's 8 cm edge, and with the single quintic
+its toe hit the edge and the robot tripped forward (measured ad hoc, a loop over env.step on
+``WalkMixed-v0`` seeds 100-115 with the challenge: 5 of
+the baseline's 6 falls in 20 s were at a mattress edge; 6 of 6 such seeds then cross without the
+challenge, and the fall rate with it went from 6 to 4 of 16).
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ GAITS: dict[str, dict[str, float]] = {
     "gravel": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
     "grass": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.05),
     "mattress": dict(step_length=0.10, t_ss=1.2, t_ds=0.8, step_height=0.15, swing_horizontal_end=0.7),
-    "mixed": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.12, swing_horizontal_end=0.7),
+    "mixed": dict(step_length=0.15, t_ss=0.9, t_ds=0.3, step_height=0.12, swing_horizontal_end=0.7,
+                  swing_horizontal_start=0.25),
 }
 
 

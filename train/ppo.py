@@ -112,7 +112,11 @@ class TrainConfig:
     log_std_init: float = -1.75
     """Initial log standard deviation of the Gaussian policy (-1.75: 0.17 in action units)."""
     zero_init_action: bool = True
-    """Zero the policy's last layer so that the initial mean action is exactly 0: the baseline."""
+    """Zero the weights of the policy's last layer so that the initial mean action is the same for
+    every observation: init_action (0 by default, which is the baseline)."""
+    init_action: tuple[float, ...] = ()
+    """Initial mean action with zero_init_action (the last layer's bias): one value in [-1, 1] per
+    action component (env.unwrapped.action_names), e.g. a residual found by a sweep; empty = all 0."""
     norm_obs: bool = True
     """VecNormalize: normalize observations by running statistics."""
     norm_reward: bool = True
@@ -171,6 +175,14 @@ class TrainConfig:
         check_range(o, "log_std_init", self.log_std_init, -10.0, 2.0)
         for name in ("zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
             check_choice(o, name, getattr(self, name), (False, True))
+        if self.init_action:
+            if not self.zero_init_action:
+                raise ValueError(f"{o}.init_action = {list(self.init_action)}: needs zero_init_action")
+            if len(self.init_action) != len(ACTION_NAMES):
+                raise ValueError(f"{o}.init_action has {len(self.init_action)} values: needs one per action "
+                                 f"component ({', '.join(ACTION_NAMES)})")
+            for a in self.init_action:
+                check_range(o, "init_action", a, -1.0, 1.0)
         check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
         check_range(o, "eval_freq", self.eval_freq, 0, 10**12)
         check_range(o, "eval_episodes", self.eval_episodes, 1, 10**4)
@@ -185,6 +197,7 @@ class TrainConfig:
         d = dataclasses.asdict(self)
         d["out"] = str(self.out)
         d["net_arch"] = list(self.net_arch)
+        d["init_action"] = list(self.init_action)
         return d
 
     @classmethod
@@ -197,8 +210,9 @@ class TrainConfig:
         d = dict(d)
         if "out" in d:
             d["out"] = Path(d["out"])
-        if "net_arch" in d:
-            d["net_arch"] = tuple(d["net_arch"])
+        for name in ("net_arch", "init_action"):
+            if name in d:
+                d[name] = tuple(d[name])
         return cls(**d)
 
 
@@ -256,8 +270,9 @@ def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     """The run's config: the defaults, or with ``--resume`` the run's saved config.json, overridden by
     the options given (raises ValueError naming a bad field)."""
     given = vars(build_parser().parse_args(argv))
-    if given.get("net_arch") is not None:
-        given["net_arch"] = tuple(given["net_arch"])
+    for name in ("net_arch", "init_action"):
+        if given.get(name) is not None:
+            given[name] = tuple(given[name])
     base = TrainConfig()
     out = Path(given.get("out", base.out))
     if given.get("resume") and (out / CONFIG_FILE).exists():
@@ -265,8 +280,8 @@ def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     return dataclasses.replace(base, **given)
 
 
-FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "norm_obs",
-                    "norm_reward", "clip_obs")
+FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "init_action",
+                    "norm_obs", "norm_reward", "clip_obs")
 """Fields a resumed run cannot change (the network and the meaning of its inputs and outputs)."""
 
 
@@ -418,12 +433,16 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {n: getattr(cfg, n) for n in names}
 
 
-def zero_action_head(model: PPO) -> None:
-    """Zero the weights and bias of the policy's output layer: the mean action is 0 for every
-    observation (the model-based baseline) while the gradient w.r.t. the layer is not."""
+def zero_action_head(model: PPO, init_action: tuple[float, ...] = ()) -> None:
+    """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
+    the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
+    the gradient w.r.t. the layer is not zero."""
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.zero_()
+        bias = model.policy.action_net.bias
+        bias.zero_()
+        if init_action:
+            bias.copy_(torch.as_tensor(init_action, dtype=bias.dtype))
 
 
 class TrainedPolicy:
@@ -677,7 +696,7 @@ def train(cfg: TrainConfig) -> TrainResult:
             model = PPO("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
                         seed=cfg.seed, device=cfg.device, verbose=cfg.verbose, **ppo_kwargs(cfg))
             if cfg.zero_init_action:
-                zero_action_head(model)
+                zero_action_head(model, cfg.init_action)
         _write_config(cfg)
         checkpoint = AtomicCheckpointCallback(
             max(cfg.checkpoint_freq // n, 1) if cfg.checkpoint_freq else 0, str(ckpt_dir),

@@ -148,7 +148,7 @@ class ChallengeConfig:
     def default(cls) -> ChallengeConfig:
         """The calibrated challenge of ``WalkMixed-v0`` (zero-action fall rate in docs/env.md)."""
         return cls(
-            push_force=60.0, push_duration=0.2, push_interval=4.0, push_start=1.0,
+            push_force=80.0, push_duration=0.2, push_interval=4.0, push_start=1.0,
             terrain_scale=0.1, mass_scale=0.05, friction_scale=0.1, sensor_noise=0.2,
         )
 

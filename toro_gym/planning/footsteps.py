@@ -81,6 +81,10 @@ class GaitConfig:
     """Fraction of the swing time at which the horizontal motion ends (>= swing_apex; 1 = one
     quintic over the whole swing, as in the paper); < 1 lands the foot vertically, which clears the
     edge of a raised surface ahead (the mattress)."""
+    swing_horizontal_start: float = 0.0
+    """Fraction of the swing time at which the horizontal motion starts (<= swing_apex; 0 = the
+    paper's); > 0 lifts the foot vertically first, which clears the edge of a raised surface just
+    ahead of a trailing foot (a mattress patch of the mixed course)."""
 
     def __post_init__(self) -> None:
         o = "GaitConfig"
@@ -107,6 +111,7 @@ class GaitConfig:
         )
         check_range(o, "swing_apex", self.swing_apex, 0.1, 0.9)
         check_range(o, "swing_horizontal_end", self.swing_horizontal_end, self.swing_apex, 1.0)
+        check_range(o, "swing_horizontal_start", self.swing_horizontal_start, 0.0, self.swing_apex)
 
 
 def check_timing(owner: str, t_ss: float, t_ds: float, t_a: float) -> None:

@@ -78,6 +78,13 @@ REPLAN_BLEND = 1.25
 _STAT, _SWING = 0, 1
 
 
+def swing_between(cfg: GaitConfig, start: FootPose, target: FootPose) -> SwingTrajectory:
+    """The gait's swing from ``start`` to ``target`` (normalised time: the schedule sets its timing)."""
+    return SwingTrajectory(start, target, cfg.step_height, cfg.swing_apex,
+                           horizontal_end=cfg.swing_horizontal_end,
+                           horizontal_start=cfg.swing_horizontal_start)
+
+
 class ReferenceSample:
     """One sample of the walking reference (world frame; feet indexed LEFT = 0, RIGHT = 1).
 
@@ -187,11 +194,7 @@ class WalkingReference:
         self._swings = []
         for k, s in enumerate(steps):
             start = plan.feet_before(k)[s.foot]
-            self._swings.append(
-                SwingTrajectory(
-                    start, s.pose, cfg.step_height, cfg.swing_apex, horizontal_end=cfg.swing_horizontal_end
-                )
-            )
+            self._swings.append(swing_between(cfg, start, s.pose))
         # constant (pos, 0, 0, rpy, 0, 0) blocks of each foot's successive stances
         self._stat_blocks: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
         for foot in (LEFT, RIGHT):
@@ -400,9 +403,7 @@ class WalkingReference:
         block[3] = pose.rpy
         cfg = self.config
         target = self.plan.steps[k].pose
-        self._swings[k] = SwingTrajectory(
-            pose, target, cfg.step_height, cfg.swing_apex, horizontal_end=cfg.swing_horizontal_end
-        )
+        self._swings[k] = swing_between(cfg, pose, target)
         self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
         self.revision += 1
         return True

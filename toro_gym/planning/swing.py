@@ -8,14 +8,14 @@ rest-to-rest quintic over the whole swing (normalised time ``s = (t - t_lo)/T``)
 
 The vertical motion is two rest-to-rest quintics: up from the lift-off height to the apex
 ``max(z0, z1) + step_height`` over ``[0, f T]`` and down to the touchdown height over
-``[f T, T]`` (``f = swing_apex``); optionally the horizontal motion ends early
-(``horizontal_end``). Velocity and acceleration are zero at lift-off, at
+``[f T, T]`` (``f = swing_apex``); optionally the horizontal motion starts late
+(``horizontal_start``) and ends early (``horizontal_end``). Velocity and acceleration are zero at lift-off, at
 touchdown and (vertically) at the apex, so the foot reference is C^2 across the whole step.
 
-The swing is stored as pieces split at the apex (and at ``horizontal_end``), each a ``(6 powers,
-6 coordinates)`` matrix of coefficients in the piece's own normalised time ``sigma in [0, 1]``:
-the quintics re-expanded on each piece by binomial expansion. Coefficients in normalised time do not
-depend on T, so retiming a step (replanning) only changes the piece durations.
+The swing is stored as pieces split at the apex (and at ``horizontal_start``, ``horizontal_end``),
+each a ``(6 powers, 6 coordinates)`` matrix of coefficients in the piece's own normalised time
+``sigma in [0, 1]``: the quintics re-expanded on each piece by binomial expansion. Coefficients in
+normalised time do not depend on T, so retiming a step (replanning) only changes the piece durations.
 
 Angular velocity and acceleration are returned in the WORLD frame, consistent with the rpy
 angles (R = Rz(yaw) Ry(pitch) Rx(roll))::
@@ -70,6 +70,8 @@ def _rest_to_rest_on(a: float, b: float) -> np.ndarray:
 
 _HOLD = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 """The unit quintic after its end: constant 1."""
+_WAIT = np.zeros(6)
+"""The unit quintic before its start: constant 0."""
 
 
 class SwingTrajectory:
@@ -78,8 +80,10 @@ class SwingTrajectory:
     ``horizontal_end`` (fraction of the swing, >= ``apex``; 1 = the paper's single quintic) ends the
     horizontal and angular motion early, so the foot comes down vertically over the rest of the
     swing: clears the edge of a raised surface ahead (the mattress) that a foot arriving on a
-    diagonal would catch. The swing is split at the apex and at ``horizontal_end`` into up to three
-    polynomial pieces."""
+    diagonal would catch. ``horizontal_start`` (<= ``apex``; 0 = the paper's) starts it late, so the
+    foot first rises vertically: a trailing foot lifting next to the edge of a raised surface ahead
+    (a mattress patch of the mixed course) clears it instead of tripping on it. The swing is split
+    at the apex, ``horizontal_start`` and ``horizontal_end`` into up to four polynomial pieces."""
 
     def __init__(
         self,
@@ -90,6 +94,7 @@ class SwingTrajectory:
         t_start: float = 0.0,
         duration: float = 1.0,
         horizontal_end: float = 1.0,
+        horizontal_start: float = 0.0,
     ):
         if not 0.0 < apex < 1.0:
             raise ValueError(f"SwingTrajectory.apex = {apex!r}: must be in (0, 1)")
@@ -97,21 +102,28 @@ class SwingTrajectory:
             raise ValueError(f"SwingTrajectory.height = {height!r}: must be >= 0")
         if not apex <= horizontal_end <= 1.0:
             raise ValueError(f"SwingTrajectory.horizontal_end = {horizontal_end!r}: must be in [apex, 1]")
+        if not 0.0 <= horizontal_start <= apex:
+            raise ValueError(f"SwingTrajectory.horizontal_start = {horizontal_start!r}: must be in [0, apex]")
         self.start, self.end = start, end
         self.apex = float(apex)
         self.height = float(height)
         self.t_start = float(t_start)
         self.duration = float(duration)
         q0, q1 = start.as_vector(), end.as_vector()
-        f, h = self.apex, float(horizontal_end)
+        f, h0, h = self.apex, float(horizontal_start), float(horizontal_end)
         dq = q1 - q0
         z_apex = max(q0[2], q1[2]) + self.height
-        bounds = sorted({0.0, f, h, 1.0})
+        bounds = sorted({0.0, h0, f, h, 1.0})
         pieces = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             w = b - a
-            # horizontal and angles: r(s / h) on [0, h], held after
-            r_xy = _rest_to_rest_on(a / h, w / h) if b <= h else _HOLD
+            # horizontal and angles: r((s - h0) / (h - h0)) on [h0, h], at rest before and after
+            if b <= h0:
+                r_xy = _WAIT
+            elif b <= h:
+                r_xy = _rest_to_rest_on((a - h0) / (h - h0), w / (h - h0))
+            else:
+                r_xy = _HOLD
             piece = r_xy[:, None] * dq[None, :]
             piece[0] += q0
             # vertical: up quintic on [0, f], down quintic on [f, 1]
