@@ -4,8 +4,8 @@ constructor that can pin its worker process to one core.
 A vector env steps its workers in lock-step: each step waits for the slowest worker. With one worker
 per core, the scheduler moving a worker between cores (or two workers briefly sharing one while the
 other core runs the learner) stalls every other worker too; pinning worker ``i`` to core ``i`` keeps
-each on its own core (``python -m eval.bench_env``: scaling 1.75 / 1.86 pinned vs 1.69 / 1.81 not,
-two interleaved measurements on 2 cores; see docs/env.md).
+each on its own core (``python -m eval.bench_env`` on 2 cores: scaling 1.86 and 1.84 pinned, 1.64
+with ``--no-pin``; see docs/env.md).
 """
 
 from __future__ import annotations
