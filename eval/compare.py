@@ -176,12 +176,15 @@ def distance_matched(baseline: list[dict[str, Any]], policy: list[dict[str, Any]
     n = len(baseline)
     out: dict[str, Any] = {"tolerance_m": tolerance_m, "episodes": n}
     for k, f in fell.items():
-        out[k] = {"fall_rate": sum(f) / n if n else 0.0, "fall_rate_ci95": wilson_interval(sum(f), n),
-                  "falls": sum(f)}
-    both = [bool(b["fell"]) and bool(p["fell"]) for b, p in zip(baseline, policy)]
-    out["both_fell"] = sum(both)
-    out["baseline_only_fell"] = sum(bool(b["fell"]) for b in baseline) - sum(both)
-    out["policy_only_fell"] = sum(bool(p["fell"]) for p in policy) - sum(both)
+        falls = sum(f)
+        out[k] = {"fall_rate": falls / n if n else 0.0, "fall_rate_ci95": wilson_interval(falls, n),
+                  "falls": falls}
+    b_fell = [bool(e["fell"]) for e in baseline]
+    p_fell = [bool(e["fell"]) for e in policy]
+    both = sum(b and p for b, p in zip(b_fell, p_fell))
+    out["both_fell"] = both
+    out["baseline_only_fell"] = sum(b_fell) - both
+    out["policy_only_fell"] = sum(p_fell) - both
     return out
 
 

@@ -170,7 +170,12 @@ def test_mpc_preparation_ahead_changes_nothing():
     loops[1].prepare_ahead = False
     on_solve_tick = []
     prepare = loops[0].mpc.prepare
-    loops[0].mpc.prepare = lambda t, *args, **kw: (on_solve_tick.append(t), prepare(t, *args, **kw))[1]
+
+    def recording_prepare(t, *args, **kw):
+        on_solve_tick.append(t)
+        return prepare(t, *args, **kw)
+
+    loops[0].mpc.prepare = recording_prepare
     for _ in range(3000):
         for loop in loops:
             loop.tick()

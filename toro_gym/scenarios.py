@@ -19,9 +19,9 @@ the mattress lands 7 cm short and the robot falls). On the mixed course it also 
 (``GaitConfig.swing_horizontal_start``), so that the foot rises half way before it moves: the
 trailing foot lifts off a few cm behind a mattress patch's 8 cm edge, and with the single quintic
 its toe hit the edge and the robot tripped forward (measured ad hoc, a loop over env.step on
-``WalkMixed-v0`` seeds 100-115 with the challenge: 5 of
-the baseline's 6 falls in 20 s were at a mattress edge; 6 of 6 such seeds then cross without the
-challenge, and the fall rate with it went from 6 to 4 of 16).
+``WalkMixed-v0`` seeds 100-115 with the 60 N challenge: 5 of the baseline's 6 falls in 20 s were at
+a mattress edge; 6 of 6 such seeds then cross without the challenge, and the fall rate with it went
+from 6 to 4 of 16).
 """
 
 from __future__ import annotations
