@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
 from eval import compare  # noqa: E402
+from toro_gym.envs.walk import ACTION_NAMES  # noqa: E402
 
 POLICY_DT = 0.01  # the policies' training env step: eval.compare must take it from config.json
 PER_KIND_KEYS = ("fall_rate", "fall_rate_ci95", "distance_m_mean", "dcm_err_mean_mm", "com_err_mean_mm",
@@ -138,7 +139,7 @@ def test_energy_is_the_sum_of_joint_power_magnitudes():
     dof = loop.bridge.joints.mj_dof[loop.torque_idx]
     energy, done = 0.0, False
     while not done:
-        _, _, terminated, truncated, _ = env.step(np.zeros(7, np.float32))
+        _, _, terminated, truncated, _ = env.step(np.zeros(len(ACTION_NAMES), np.float32))
         tau = loop.wbc.out.tau[loop.torque_idx]
         energy += float(np.abs(tau * loop.data.qvel[dof]).sum()) * 0.001
         done = terminated or truncated

@@ -161,28 +161,35 @@ def test_5000_random_action_steps_across_all_ids():
 
 
 # ---------------------------------------------------------------------------- actions, observation, reward
-def test_action_sets_the_planner_timing_and_the_mpc_weights():
+def test_action_sets_the_planner_timing_the_mpc_weights_and_the_footholds():
     env = make(episode_seconds=4.0)
     env.reset(seed=0)
     u = env.unwrapped
     nominal = u.loop.reference.t_ss, u.loop.reference.t_ds
-    a = np.array([0.5, -0.5, 1.0, -1.0, 0.25, 0.0, -0.5], np.float32)
-    obs, *_ = env.step(a)
+    a = np.array([0.5, -0.5, 1.0, -1.0, 0.25, 0.0, -0.5, 0.5, -1.0], np.float32)
+    obs, _, _, _, info = env.step(a)
     ref = u.loop.reference
+    # every step is upcoming: each foothold moves by (0.1 * 0.5, -0.05) m (straight walking: world x, y)
+    for step, nom in zip(ref.footsteps, ref.nominal_plan.steps):
+        np.testing.assert_allclose(step.pose.pos - nom.pose.pos, [0.05, -0.05, 0.0], atol=1e-12)
+    np.testing.assert_allclose(info["step_offset"], [0.05, -0.05])
+    np.testing.assert_allclose(obs_block(env, obs, "step_offset"), [0.5, -1.0], atol=1e-6)
     # at t = 0.02 s every step is still upcoming
     assert ref.t_ss == pytest.approx([0.7 * 1.15] * len(nominal[0]), abs=0.5e-3)
     assert ref.t_ds == pytest.approx([0.3 * 0.85] * len(nominal[1]), abs=0.5e-3)
     cfg = u.loop.cfg.mpc
     base = dict(cop=cfg.w_cop, com=cfg.w_com, linmom=cfg.w_linmom, angmom=cfg.w_angmom, effort=cfg.w_effort)
     weights = u.loop.mpc.mpc.weights
-    for g, x in zip(WEIGHT_GROUPS, a[2:]):
+    for g, x in zip(WEIGHT_GROUPS, a[2:7]):
         assert weights[g] == pytest.approx(base[g] * 10.0 ** float(x), rel=1e-6)
-    np.testing.assert_allclose(obs_block(env, obs, "weights"), a[2:], atol=1e-6)
+    np.testing.assert_allclose(obs_block(env, obs, "weights"), a[2:7], atol=1e-6)
     np.testing.assert_allclose(obs_block(env, obs, "timing"), a[:2], atol=1e-3 / (0.3 * 0.3))
     np.testing.assert_array_equal(obs_block(env, obs, "prev_action"), a)
-    env.step(np.zeros(7, np.float32))  # back to the nominal timing, weights 1
+    env.step(np.zeros(len(ACTION_NAMES), np.float32))  # back to the nominal timing, weights 1
     assert u.loop.mpc.mpc.weights == pytest.approx(base)
     assert info_timing(u) == pytest.approx((0.7, 0.3))
+    for step, nom in zip(ref.footsteps, ref.nominal_plan.steps):
+        assert step.pose == nom.pose
 
 
 def info_timing(u: WalkEnv) -> tuple[float, float]:
@@ -194,7 +201,7 @@ def test_standing_observation_obeys_statics():
     obs, info = env.reset(seed=0)
     assert obs.shape == (OBS_SIZE,)
     for _ in range(15):  # 0.3 s: settled in the initial double support (1 s)
-        obs, _, _, _, info = env.step(np.zeros(7, np.float32))
+        obs, _, _, _, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
     np.testing.assert_allclose(obs_block(env, obs, "gravity_torso"), [0, 0, -1], atol=0.02)
     fz = obs_block(env, obs, "wrench_left")[2] + obs_block(env, obs, "wrench_right")[2]
     assert fz == pytest.approx(1.0, abs=0.05)  # the soles carry m g
@@ -212,7 +219,7 @@ def test_reward_terms_against_the_per_tick_log():
     for _ in range(40):
         k0 = u.recorder.k
         x0 = float(u.loop.data.subtree_com[u.loop.pelvis_id][0])
-        _, reward, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, 7).astype(np.float32))
+        _, reward, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, len(ACTION_NAMES)).astype(np.float32))
         rec, k1 = u.recorder, u.recorder.k
         seconds = (k1 - k0) * CONTROL_DT
         assert info["reward_alive"] == pytest.approx(w["alive"] * seconds, rel=1e-12)
@@ -241,7 +248,7 @@ def test_a_hard_push_terminates_with_a_fall():
     env = make(challenge=push, episode_seconds=4.0)
     env.reset(seed=0)
     for _ in range(200):
-        _, _, terminated, truncated, info = env.step(np.zeros(7, np.float32))
+        _, _, terminated, truncated, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
         if terminated or truncated:
             break
     assert terminated and not truncated
@@ -258,12 +265,12 @@ def test_simulation_errors_and_divergence_end_the_episode_without_raising():
         raise FloatingPointError("synthetic failure")
 
     u.loop.tick = broken_tick
-    _, reward, terminated, _, info = env.step(np.zeros(7, np.float32))
+    _, reward, terminated, _, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
     assert terminated and info["termination_reason"] == "error" and "synthetic failure" in info["error"]
     assert math.isfinite(reward)
     env.reset(seed=0)
     u.loop.data.qvel[:] = np.nan
-    obs, reward, terminated, _, info = env.step(np.zeros(7, np.float32))
+    obs, reward, terminated, _, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
     assert terminated and info["termination_reason"] == "diverged"
     assert np.isfinite(obs).all() and math.isfinite(reward)
 
@@ -271,11 +278,11 @@ def test_simulation_errors_and_divergence_end_the_episode_without_raising():
 def test_truncation_by_time_limit_and_by_episode_seconds():
     env = gym.make("toro_gym/WalkFlat-v0", episode_seconds=2.0, max_episode_steps=3)
     env.reset(seed=0)
-    flags = [env.step(np.zeros(7, np.float32))[3] for _ in range(3)]
+    flags = [env.step(np.zeros(len(ACTION_NAMES), np.float32))[3] for _ in range(3)]
     assert flags == [False, False, True]
     env = make(episode_seconds=0.1)
     env.reset(seed=0)
-    flags = [env.step(np.zeros(7, np.float32))[3] for _ in range(5)]
+    flags = [env.step(np.zeros(len(ACTION_NAMES), np.float32))[3] for _ in range(5)]
     assert flags == [False] * 4 + [True]
 
 
@@ -297,6 +304,8 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(policy_dt=2.0), "policy_dt"),
         (dict(timing_range=0.95), "timing_range"),
         (dict(weight_decades=-1.0), "weight_decades"),
+        (dict(step_range_x=0.3), "step_range_x"),
+        (dict(step_range_y=0.07), "step_range_y"),
         (dict(w_dcm=-1.0), "w_dcm"),
         (dict(challenge={"push_force": -5.0}), "push_force"),
         (dict(challenge={"gust": 1.0}), "gust"),
@@ -321,7 +330,7 @@ def test_rgb_array_frames():
     except Exception as err:  # no offscreen GL on this machine
         pytest.skip(f"offscreen rendering unavailable: {err}")
     assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
-    env.step(np.zeros(7, np.float32))
+    env.step(np.zeros(len(ACTION_NAMES), np.float32))
     assert env.render().shape == (64, 96, 3)
     assert env.metadata["render_fps"] == 50
     env.close()
@@ -335,7 +344,7 @@ def test_record_video_wrapper(tmp_path):
     env = RecordVideo(env, video_folder=str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     try:
-        while not any(env.step(np.zeros(7, np.float32))[2:4]):
+        while not any(env.step(np.zeros(len(ACTION_NAMES), np.float32))[2:4]):
             pass
     except Exception as err:
         pytest.skip(f"offscreen rendering unavailable: {err}")
@@ -352,7 +361,7 @@ def test_gymnasium_async_vector_env_with_spawn():
     try:
         obs, _ = envs.reset(seed=[0, 1])
         assert obs.shape == (2, OBS_SIZE)
-        obs, reward, *_ = envs.step(np.zeros((2, 7), np.float32))
+        obs, reward, *_ = envs.step(np.zeros((2, len(ACTION_NAMES)), np.float32))
         assert np.isfinite(obs).all() and np.isfinite(reward).all()
     finally:
         envs.close()
@@ -373,13 +382,13 @@ def test_sb3_subproc_vec_env_spawn_and_forkserver_and_async_forkserver(tmp_path)
                 venv = make_vec_env("toro_gym/WalkFlat-v0", n_envs=2, env_kwargs=kw,
                                     vec_env_cls=SubprocVecEnv, vec_env_kwargs=dict(start_method=method))
                 obs = venv.reset()
-                obs, reward, done, info = venv.step(np.zeros((2, 7), np.float32))
-                assert obs.shape == (2, 51) and np.isfinite(reward).all(), method
+                obs, reward, done, info = venv.step(np.zeros((2, len(ACTION_NAMES)), np.float32))
+                assert obs.shape == (2, OBS_SIZE) and np.isfinite(reward).all(), method
                 venv.close()
             envs = gym.vector.AsyncVectorEnv(
                 [lambda: gym.make("toro_gym/WalkGrass-v0", **kw)] * 2, context="forkserver")
             obs, _ = envs.reset(seed=0)
-            envs.step(np.zeros((2, 7), np.float32))
+            envs.step(np.zeros((2, len(ACTION_NAMES)), np.float32))
             envs.close()
             print("vec ok")
         """

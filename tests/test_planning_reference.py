@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from toro_gym.constants import FEET, LEFT, RIGHT
 from toro_gym.planning import DS, SS, FootPose, FootstepPlan, GaitConfig, ReferenceSample, WalkingReference
+from toro_gym.planning.reference import RETARGET_MIN
 from toro_gym.planning.swing import rpy_matrix
 
 DT = 0.001
@@ -227,6 +228,11 @@ def test_com_matches_numerical_integration_of_the_dcm() -> None:
 @SETTINGS
 @given(references(min_steps=1))
 def test_swing_boundary_conditions(ref: WalkingReference) -> None:
+    check_swing_boundaries(ref)
+
+
+def check_swing_boundaries(ref: WalkingReference) -> None:
+    """Each swing starts at rest at its stance pose and lands at rest on its footstep; apex height."""
     for lo, td, k in ref.single_support_intervals():
         step = ref.footsteps[k]
         foot = step.foot
@@ -257,6 +263,10 @@ def test_swing_boundary_conditions(ref: WalkingReference) -> None:
 @SETTINGS
 @given(references(min_steps=1))
 def test_feet_are_c2_and_angular_rates_are_world_frame(ref: WalkingReference) -> None:
+    check_feet_c2(ref)
+
+
+def check_feet_c2(ref: WalkingReference) -> None:
     d = grid(ref)
     for foot in (LEFT, RIGHT):
         integrates(d["foot_pos"][:, foot], d["foot_vel"][:, foot])
@@ -373,18 +383,22 @@ def state_jumps(a: ReferenceSample, b: ReferenceSample) -> dict[str, float]:
 @given(
     references(min_steps=1),
     st.lists(
-        st.tuples(st.floats(0.0, 1.0), st.floats(0.2, 1.5), st.floats(0.1, 0.8)), min_size=1, max_size=3
+        st.tuples(st.floats(0.0, 1.0), st.floats(0.2, 1.5), st.floats(0.1, 0.8),
+                  st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1))),
+        min_size=1, max_size=3,
     ),
 )
 def test_replanning_keeps_the_reference_continuous(ref: WalkingReference, replans) -> None:
+    """Timing and foothold replans: C^2 at t_now (CoM, DCM, feet), the new values from then on,
+    and the whole reference still C^2 with every swing landing at rest on its (moved) footstep."""
     t_prev = -1.0
-    for frac, t_ss, t_ds in sorted(replans):
+    for frac, t_ss, t_ds, offset in sorted(replans):
         t_now = max(frac * ref.schedule.starts[-1], t_prev + 1e-3)
         t_ds = max(t_ds, ref.config.t_a)
         before = ref.sample(t_now).copy()
         old_ends = list(ref.schedule.ends)
         i_now = ref.schedule.phase_index(t_now)
-        changed = ref.replan(t_now, t_ss, t_ds)
+        changed = ref.replan(t_now, t_ss, t_ds, offset)
         after = ref.sample(t_now)
         jumps = state_jumps(before, after)
         for k, v in jumps.items():
@@ -406,6 +420,66 @@ def test_replanning_keeps_the_reference_continuous(ref: WalkingReference, replan
     np.testing.assert_allclose(end.com_pos, ref.vrp_knots[1][-1], atol=1e-9)
     s = ref.sample(0.5 * ref.duration)
     np.testing.assert_allclose(s.dcm, s.com_pos + ref.b * s.com_vel, atol=1e-12)
+    check_swing_boundaries(ref)
+    check_feet_c2(ref)
+
+
+def test_step_offset_moves_the_footholds_not_yet_landed_and_their_vrp() -> None:
+    cfg = GaitConfig(n_steps=8, yaw_per_step=0.1, swing_horizontal_start=0.2, swing_horizontal_end=0.8)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    nominal = ref.nominal_plan.steps
+    swings = ref.single_support_intervals()
+    lo, td, k_now = swings[2]
+    t_now = lo + 0.3 * (td - lo)  # step 2 is in the air, its horizontal motion has 0.35 s left
+    before = ref.sample(t_now).copy()
+    offset = np.array([0.05, -0.03])
+    assert ref.replan(t_now, step_offset=offset)
+    np.testing.assert_array_equal(ref.step_offset, offset)
+    for k, step in enumerate(ref.footsteps):
+        yaw = nominal[k].pose.yaw
+        R = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        expected = R @ offset if k >= k_now else np.zeros(2)
+        np.testing.assert_allclose(step.pose.pos[:2] - nominal[k].pose.pos[:2], expected, atol=1e-12)
+        assert step.pose.z == nominal[k].pose.z and step.pose.yaw == nominal[k].pose.yaw
+    # the swing in the air: C^2 at t_now, lands at rest on the new foothold, vertically after the
+    # horizontal end, and its foot's next swing starts there
+    foot = nominal[k_now].foot
+    jumps = state_jumps(before, ref.sample(t_now))
+    assert max(jumps[n] for n in ("foot_pos", "foot_vel", "foot_acc")) < 1e-9, jumps
+    np.testing.assert_allclose(ref.sample(td).foot_pos[foot], ref.footsteps[k_now].pose.pos, atol=1e-12)
+    t_h = lo + 0.8 * (td - lo)
+    for t in np.linspace(t_h, td, 5):
+        np.testing.assert_allclose(ref.sample(t).foot_pos[foot, :2], ref.footsteps[k_now].pose.pos[:2], atol=1e-12)
+    # too late in a swing (less than RETARGET_MIN of horizontal motion left): it keeps its target
+    lo4, td4, k4 = swings[4]
+    target4 = ref.footsteps[k4].pose
+    assert ref.replan(lo4 + 0.8 * (td4 - lo4) - 0.5 * RETARGET_MIN, step_offset=(0.0, 0.02))
+    assert ref.footsteps[k4].pose == target4
+    assert ref.footsteps[k4 + 1].pose.pos[0] == pytest.approx(nominal[k4 + 1].pose.pos[0] + 0.02 * -math.sin(nominal[k4 + 1].pose.yaw))
+    # once the replan's blend is over, the VRP of a single support is over its (moved) stance foot
+    t_blend = t_now + 2 * ref.replan_blend
+    for lo_k, td_k, k in ref.single_support_intervals():
+        if lo_k > t_blend:
+            stance = ref.plan.feet_before(k)[1 - ref.footsteps[k].foot]
+            v = ref.sample(0.5 * (lo_k + td_k)).vrp
+            np.testing.assert_allclose(v[:2], stance.pos[:2], atol=1e-12)
+    # the CoM ends at rest over the moved final feet
+    fl, fr = ref.plan.final
+    np.testing.assert_allclose(ref.sample(ref.duration).com_pos[:2], 0.5 * (fl.pos + fr.pos)[:2], atol=1e-9)
+    # the same offset again is a no-op; back to zero moves only the steps not landed
+    assert not ref.replan(ref.schedule.ends[-2] - 0.5, step_offset=(0.0, 0.02))
+    assert ref.replan(swings[6][1] + 0.01, step_offset=(0.0, 0.0))
+    moved = [np.abs(s.pose.pos - n.pose.pos).max() > 1e-9 for s, n in zip(ref.footsteps, nominal)]
+    assert moved == [False, False, True, True, True, True, True, False]
+    check_swing_boundaries(ref)
+    check_feet_c2(ref)
+
+
+@pytest.mark.parametrize("offset", [(0.1,), (0.0, math.nan), "ab"])
+def test_replan_rejects_a_bad_step_offset_naming_the_field(offset) -> None:
+    ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    with pytest.raises(ValueError, match=r"replan\.step_offset = "):
+        ref.replan(1.0, step_offset=offset)
 
 
 def test_replan_keeps_history_and_applies_new_times() -> None:

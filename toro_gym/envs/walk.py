@@ -1,9 +1,9 @@
-"""``toro_gym/Walk-v0``: residual step timing and MPC weights on the model-based walking controller.
+"""``toro_gym/Walk-v0``: residual step timing, MPC weights and footholds on the model-based walking controller.
 
 The env wraps :class:`toro_gym.sim.ClosedLoop` (the paper's DCM planner, momentum MPC and
 passivity-based whole-body controller at 1 kHz, MuJoCo). One env step runs ``k = policy_dt /
-CONTROL_DT`` control ticks; its action sets residuals on the timing of upcoming steps and
-multipliers on the MPC weight groups. The spec (spaces, reward, termination, arguments) is the
+CONTROL_DT`` control ticks; its action sets residuals on the timing of upcoming steps,
+multipliers on the MPC weight groups and an offset of the upcoming footholds. The spec (spaces, reward, termination, arguments) is the
 docstring of :class:`WalkEnv`; the README section is ``docs/env.md``.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 
 from toro_gym import WALK_EPISODE_SECONDS, WALK_POLICY_DT
 from toro_gym._validate import check_choice, check_range
-from toro_gym.constants import CONTROL_DT, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
+from toro_gym.constants import CONTROL_DT, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import SS, check_timing
@@ -29,13 +29,15 @@ from toro_gym.scenarios import default_config
 from toro_gym.sim import ClosedLoop, Push, SimConfig
 from toro_gym.terrain import TERRAINS
 
-ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS))
-"""Action components, in order: the two timing residuals, then one log-multiplier per MPC weight group."""
+ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS), "step_x", "step_y")
+"""Action components, in order: the two timing residuals, one log-multiplier per MPC weight group,
+then the (forward, left) offset of the upcoming footholds."""
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("gravity_torso", 3), ("angvel_torso", 3), ("com_err", 3), ("dcm_err", 3), ("com_vel", 3), ("angmom", 3),
     ("wrench_left", 6), ("wrench_right", 6), ("contact", 2), ("contact_weight", 2), ("phase", 1),
-    ("single_support", 1), ("plan_progress", 1), ("timing", 2), ("weights", 5), ("prev_action", 7),
+    ("single_support", 1), ("plan_progress", 1), ("timing", 2), ("weights", 5), ("step_offset", 2),
+    ("prev_action", len(ACTION_NAMES)),
 )
 """Observation blocks (name, size), in order; the meaning of each is in the WalkEnv docstring."""
 
@@ -182,13 +184,13 @@ class WalkEnv(gym.Env):
     the paper's timing per terrain) under the model-based controller: DCM/VRP planner, momentum
     MPC, passivity-based whole-body control with a contact-wrench QP, 1 kHz, in MuJoCo. Each env
     step runs ``policy_dt / 0.001`` control ticks. The action changes the timing of the steps that
-    have not started yet (the reference is replanned C^2-continuously) and scales the MPC's weight
-    groups. **A zero action is the unmodified controller**: a zero-action episode after
+    have not started yet and where they land (the reference is replanned C^2-continuously), and
+    scales the MPC's weight groups. **A zero action is the unmodified controller**: a zero-action episode after
     ``reset(seed=N)`` reproduces ``python -m eval.rollout --terrain T --policy baseline --seconds S
     --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
 
     ## Action space
-    ``Box(-1, 1, (7,), float32)``; names in ``action_names``. Out-of-range components are clipped
+    ``Box(-1, 1, (9,), float32)``; names in ``action_names``. Out-of-range components are clipped
     (counted in ``info["action_clipped"]``); a non-finite or misshapen action raises ``ValueError``.
 
     | index | name     | effect (a = the action component)                                  | unit |
@@ -200,14 +202,20 @@ class WalkEnv(gym.Env):
     | 4     | w_linmom | MPC linear-momentum weight multiplier                             | -    |
     | 5     | w_angmom | MPC angular-momentum weight multiplier                            | -    |
     | 6     | w_effort | MPC effort (wrench deviation) weight multiplier                   | -    |
+    | 7     | step_x   | forward offset of the upcoming footholds, step_range_x a          | m    |
+    | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
-    current phase keeps its timing); ``replan`` is called only when the rounded timing changes.
+    current phase keeps its timing). The foothold offset (rounded to 1 mm, in each step's heading
+    frame, from the nominal footstep) applies to every step whose swing starts after the current
+    time, with the VRP over it (``WalkingReference.replan``): a step in the air keeps its target,
+    so holding an offset shifts the rest of the path. ``replan`` is called only when the rounded
+    timing or offset changes.
     Weights apply from the next MPC solve (every 20 ms; with the default ``policy_dt = 0.02`` every
     action lands on a solve).
 
     ## Observation space
-    ``Box(-100, 100, (51,), float32)``, always finite: proprioceptive and controller-internal
+    ``Box(-100, 100, (55,), float32)``, always finite: proprioceptive and controller-internal
     quantities only, no terrain knowledge. Component names in ``observation_names``.
 
     | index | name           | size | meaning, frame, scaling                                        |
@@ -227,7 +235,8 @@ class WalkEnv(gym.Env):
     | 36    | plan_progress  | 1    | time / duration of the walking plan, [0, 1]                    |
     | 37    | timing         | 2    | commanded (t_ss, t_ds) as (t / t_nom - 1) / timing_range       |
     | 39    | weights        | 5    | log10(MPC weight multipliers) / weight_decades                 |
-    | 44    | prev_action    | 7    | the previous (clipped) action                                  |
+    | 44    | step_offset    | 2    | commanded foothold offset / (step_range_x, step_range_y)       |
+    | 46    | prev_action    | 9    | the previous (clipped) action                                  |
 
     Feet blocks are (left, right); m = 76.4 kg, g = 9.81 m/s^2. CoM, DCM and momentum are the
     controller's estimates (sensor noise included); the wrench is ``ClosedLoop.ft_wrench`` (ground
@@ -266,6 +275,8 @@ class WalkEnv(gym.Env):
     | policy_dt       | 0.02    | k 0.001 s, k = 1..1000        | env step (default: the MPC interval)     |
     | timing_range    | 0.3     | [0, r_max]: t_ds (1 - r) >= t_a | relative range of the timing residuals |
     | weight_decades  | 1.0     | [0, 3]                        | decades of the weight multipliers        |
+    | step_range_x    | 0.1     | [0, 0.2] m                    | range of the forward foothold offset     |
+    | step_range_y    | 0.05    | [0, w - 0.14] m, w = step width | range of the lateral offset (soles 2 cm apart) |
     | challenge       | False   | bool, dict, ChallengeConfig   | True in WalkMixed-v0; see ChallengeConfig |
     | w_alive         | 1.0     | [0, 1e3]                      | reward weights, per second               |
     | w_progress      | 1.0     | [0, 1e3]                      |                                          |
@@ -295,6 +306,8 @@ class WalkEnv(gym.Env):
         policy_dt: float = WALK_POLICY_DT,
         timing_range: float = 0.3,
         weight_decades: float = 1.0,
+        step_range_x: float = 0.1,
+        step_range_y: float = 0.05,
         challenge: bool | dict | ChallengeConfig | None = False,
         w_alive: float = 1.0,
         w_progress: float = 1.0,
@@ -339,6 +352,9 @@ class WalkEnv(gym.Env):
         r_max = min(0.9, 1.0 - t_min / gait.t_ds, 1.0 - 0.1 / gait.t_ss)
         check_range(o, "timing_range", timing_range, 0.0, round(r_max, 6), f"(t_ds (1 - r) >= {t_min} s)")
         check_timing(o, gait.t_ss * (1 - timing_range), gait.t_ds * (1 - timing_range), gait.t_a)
+        check_range(o, "step_range_x", step_range_x, 0.0, 0.2, "m")
+        y_max = round(gait.step_width - FOOT_WIDTH - 0.02, 6)
+        check_range(o, "step_range_y", step_range_y, 0.0, max(0.0, y_max), "m (the soles keep 2 cm apart)")
 
         self.terrain = terrain
         self.episode_seconds = float(episode_seconds)
@@ -347,6 +363,7 @@ class WalkEnv(gym.Env):
         self._episode_ticks = round(self.episode_seconds / CONTROL_DT)
         self.timing_range = float(timing_range)
         self.weight_decades = float(weight_decades)
+        self.step_range = np.array([step_range_x, step_range_y], dtype=float)
         self.reward_weights = dict(alive=w_alive, progress=w_progress, dcm=w_dcm, torque_jump=w_torque_jump,
                                    energy=w_energy)
         self.record = record
@@ -403,6 +420,7 @@ class WalkEnv(gym.Env):
         self._walk_window = (sched.starts[1], sched.starts[-1]) if sched.n_phases > 1 else (0.0, 0.0)
         self._n_cmd = self._n_nominal.copy()
         self._mult = np.ones(len(WEIGHT_GROUPS))
+        self._offset_cmd = np.zeros(2)
         self._prev_action = np.zeros(len(ACTION_NAMES))
         np.take(loop.wbc.out.tau, loop.torque_idx, out=self._tau[0])
         self._x0 = float(loop.data.subtree_com[self._robot_body][0])
@@ -498,13 +516,16 @@ class WalkEnv(gym.Env):
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     def _apply_action(self, a: np.ndarray) -> None:
-        """Timing residuals (replan only when the commanded timing changes) and weight multipliers."""
+        """Timing and foothold residuals (replan only when the rounded commands change) and weight
+        multipliers."""
         loop = self.loop
         n_cmd = np.rint(self._t_nominal * (1.0 + self.timing_range * a[0:2]) / CONTROL_DT).astype(int)
-        if not np.array_equal(n_cmd, self._n_cmd):
-            loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT)
+        offset = np.round(self.step_range * a[7:9], 3)
+        if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
+            loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset)
             self._n_cmd = n_cmd
-        self._mult[:] = 10.0 ** (self.weight_decades * a[2:])
+            self._offset_cmd = offset
+        self._mult[:] = 10.0 ** (self.weight_decades * a[2:7])
         if loop.mpc is not None:
             loop.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, self._mult.tolist())))
 
@@ -604,6 +625,7 @@ class WalkEnv(gym.Env):
         else:
             o[s["timing"]] = 0.0
         o[s["weights"]] = np.log10(self._mult) / self.weight_decades if self.weight_decades > 0 else 0.0
+        np.divide(self._offset_cmd, self.step_range, out=o[s["step_offset"]], where=self.step_range > 0)
         o[s["prev_action"]] = self._prev_action
         np.nan_to_num(o, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
         np.clip(o, -OBS_CLIP, OBS_CLIP, out=o)
@@ -634,6 +656,7 @@ class WalkEnv(gym.Env):
             "action_clipped_total": self._clipped_total,
             "t_ss": float(self._n_cmd[0] * CONTROL_DT),
             "t_ds": float(self._n_cmd[1] * CONTROL_DT),
+            "step_offset": self._offset_cmd.copy(),
         }
         for name in REWARD_TERMS:
             info[f"reward_{name}"] = terms[name]

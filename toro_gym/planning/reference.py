@@ -27,7 +27,10 @@ of the paper): constant at the initial CoM height on flat ground.
 
 **Replanning** (``WalkingReference.replan``): the single- and double-support times of every phase
 that starts after ``t_now`` change; the current phase keeps its timing, so the swing foot (and
-the contact schedule up to the next phase) cannot jump. The part of the reference before
+the contact schedule up to the next phase) cannot jump. Likewise the footholds of the steps whose
+swing has not started move by an offset (forward, left) from the nominal plan: a step (the
+paper's planner keeps the footsteps fixed; an offset is how a push is caught by stepping), with
+its stance VRP waypoint; a swing in progress keeps its target. The part of the reference before
 ``t_now`` is kept. From ``t_now`` on, the nominal VRP of the new timing is re-anchored exactly
 like the standing-to-walking transition, at the current state instead of at rest:
 
@@ -74,6 +77,10 @@ REST_WAYPOINT = 0.75
 """Position of the rest waypoint in the final double support, as a fraction of t_final."""
 REPLAN_BLEND = 1.25
 """Default replanning blend tau_r, in units of b."""
+RETARGET_MIN = 0.15
+"""A swing in the air takes a new foothold only if its horizontal motion has this long left, s."""
+_MIN_JERK = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
+"""r(s) = 10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] at rest (velocity, acceleration) at both ends."""
 
 _STAT, _SWING = 0, 1
 
@@ -184,13 +191,11 @@ class WalkingReference:
         z_ground = 0.5 * (plan.initial[LEFT].z + plan.initial[RIGHT].z)
         self.vrp_height = float(x0[2] - z_ground)
         """VRP height above the feet (the initial CoM height above the initial feet)."""
-
-        def vrp_point(p: FootPose) -> np.ndarray:
-            return np.array([p.x, p.y, p.z + self.vrp_height])
-
-        self._stance_vrp = [vrp_point(plan.feet_before(k)[1 - s.foot]) for k, s in enumerate(steps)]
-        fl, fr = plan.final
-        self.vrp_final = x0.copy() if n == 0 else 0.5 * (vrp_point(fl) + vrp_point(fr))
+        self.nominal_plan = plan
+        """The footsteps as given; ``plan`` holds them with the step offsets of :meth:`replan`."""
+        self.step_offset = np.zeros(2)
+        """The (forward, left) offset of the upcoming steps from ``nominal_plan``, m (:meth:`replan`)."""
+        self._set_stance_vrp()
         self._swings = []
         for k, s in enumerate(steps):
             start = plan.feet_before(k)[s.foot]
@@ -207,6 +212,9 @@ class WalkingReference:
         self._ss = [float(cfg.t_ss)] * n
         self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
         self._floors: list[list[float] | None] = [None, None]  # per foot: [z, t_from, t_cut, t_until]
+        self._retargets: dict[int, list[tuple[float, float, np.ndarray]]] = {}
+        """Step k -> its swing's horizontal corrections (t_j, T_j, coefficients (6, 2) in s = (t -
+        t_j) / T_j): each the total from t_j on, the last up to t_j taking over at t_j."""
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
@@ -253,6 +261,17 @@ class WalkingReference:
         """``(times (K+1,), values (K+1, 3))`` of the piecewise-linear VRP, replans included."""
         return self._dcm.knot_t, self._dcm.knot_v
 
+    def _set_stance_vrp(self) -> None:
+        """VRP point of each single support (over its stance foot) and of the final stance."""
+        plan, x0 = self.plan, self.com_init
+
+        def vrp_point(p: FootPose) -> np.ndarray:
+            return np.array([p.x, p.y, p.z + self.vrp_height])
+
+        self._stance_vrp = [vrp_point(plan.feet_before(k)[1 - s.foot]) for k, s in enumerate(plan.steps)]
+        fl, fr = plan.final
+        self.vrp_final = x0.copy() if self._n == 0 else 0.5 * (vrp_point(fl) + vrp_point(fr))
+
     def _set_schedule(self) -> None:
         cfg = self.config
         self.schedule = sched = ContactSchedule(
@@ -284,7 +303,7 @@ class WalkingReference:
             t_p = lo
             for piece, w in zip(sw.pieces, sw.fractions):
                 starts.append(t_p)
-                entries.append((_SWING, piece, t_p, w * T, sw.planar_rotation))
+                entries.append((_SWING, piece, t_p, w * T, sw.planar_rotation, k))
                 t_p += w * T
             starts.append(td)
             t_td = td
@@ -337,12 +356,22 @@ class WalkingReference:
         return DcmTrajectory.from_knots(knots, V, xi, x, self.b)
 
     # ------------------------------------------------------------------ replanning
-    def replan(self, t_now: float, t_ss: float | None = None, t_ds: float | None = None) -> bool:
-        """Set the single-/double-support time of every phase that starts after ``t_now``.
+    def replan(
+        self,
+        t_now: float,
+        t_ss: float | None = None,
+        t_ds: float | None = None,
+        step_offset: Sequence[float] | None = None,
+    ) -> bool:
+        """Set the single-/double-support time of every phase that starts after ``t_now``, and the
+        offset of every step whose swing starts after ``t_now``.
 
-        ``None`` keeps that time. The reference stays C^2 at ``t_now`` (module docstring).
-        Returns whether anything changed (a replan during the final double support, or with
-        unchanged times, is a no-op). Invalid times raise ``ValueError`` naming the field.
+        ``step_offset`` = (forward, left), m, in each step's heading frame (its yaw), from the
+        nominal footstep (``nominal_plan``): the upcoming footholds, the stances on them, their swings
+        and the VRP over them move; a step that has lifted off keeps its foothold. ``None`` keeps
+        that time or offset. The reference stays C^2 at ``t_now`` (module docstring). Returns
+        whether anything changed (a replan during the final double support, or with unchanged
+        values, is a no-op). Invalid values raise ``ValueError`` naming the field.
         """
         cfg = self.config
         new_ss_val = float(t_ss) if t_ss is not None else None
@@ -355,6 +384,14 @@ class WalkingReference:
         )
         if not math.isfinite(t_now):
             raise ValueError(f"WalkingReference.replan.t_now = {t_now!r}: must be finite")
+        try:
+            offset = self.step_offset if step_offset is None else np.asarray(step_offset, dtype=float)
+        except (TypeError, ValueError):
+            offset = np.full(1, np.nan)
+        if offset.shape != (2,) or not np.all(np.isfinite(offset)):
+            raise ValueError(
+                f"WalkingReference.replan.step_offset = {step_offset!r}: must be a finite (forward, left) pair, m"
+            )
         sched = self.schedule
         if self._n == 0 or t_now >= sched.starts[-1]:
             return False
@@ -364,23 +401,81 @@ class WalkingReference:
                 ss[k] = new_ss_val
             if new_ds_val is not None and k < self._n - 1 and sched.starts[2 + 2 * k] > t_now:
                 ds[k] = new_ds_val
-        if ss == self._ss and ds == self._ds:
+        moved = not np.array_equal(offset, self.step_offset)
+        if ss == self._ss and ds == self._ds and not moved:
             return False
-        if t_now <= 0.0:
-            self._ss, self._ds = ss, ds
-            self._set_schedule()
-            x0 = self.com_init
-            self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
-            self.revision += 1
-            return True
-        state = self._dcm.sample(t_now)
-        x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
+        state = self._dcm.sample(max(t_now, 0.0))
+        if moved:
+            self._offset_steps(t_now, offset)
         self._ss, self._ds = ss, ds
         self._set_schedule()
-        tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
-        self._dcm = self._dcm.spliced(t_now, tail)
+        if t_now <= 0.0:
+            x0 = self.com_init
+            self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+        else:
+            x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
+            tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
+            self._dcm = self._dcm.spliced(t_now, tail)
         self.revision += 1
         return True
+
+    def _offset_steps(self, t_now: float, offset: np.ndarray) -> None:
+        """Move every step that has not landed to its nominal pose plus ``offset`` (rotated by the
+        step's yaw), with the stances on it, the swings to and from it and the VRP. A swing in the
+        air is retargeted (:meth:`_retarget`) if its horizontal motion has ``RETARGET_MIN`` left."""
+        cfg, sched = self.config, self.schedule
+        nominal = self.nominal_plan.steps
+        steps = list(self.plan.steps)
+        count = [0, 0]  # steps of each foot so far = the index of its stance after this step
+        last = [-1, -1]  # each foot's previous step
+        moved: set[int] = set()
+        for k, step in enumerate(steps):
+            f = step.foot
+            count[f] += 1
+            j, last[f] = last[f], k
+            lo, td = sched.starts[1 + 2 * k], sched.ends[1 + 2 * k]
+            in_air = lo <= t_now
+            if td <= t_now or (in_air and lo + cfg.swing_horizontal_end * (td - lo) - t_now < RETARGET_MIN):
+                continue
+            p = nominal[k].pose
+            c, s_ = math.cos(p.yaw), math.sin(p.yaw)
+            pose = FootPose(p.x + c * offset[0] - s_ * offset[1], p.y + s_ * offset[0] + c * offset[1],
+                            p.z, p.roll, p.pitch, p.yaw)
+            if in_air:
+                self._retarget(k, t_now, lo, td, pose.pos[:2] - step.pose.pos[:2])
+            else:
+                # the swing starts from the previous foothold if that moved too, else where it
+                # started (the landed foothold, or the measured pose of relocate_stance_foot)
+                start = steps[j].pose if j in moved else self._swings[k].start
+                self._swings[k] = swing_between(cfg, start, pose)
+            steps[k] = Footstep(f, pose)
+            moved.add(k)
+            block = self._stat_blocks[f][count[f]]
+            block[0] = pose.pos
+            block[3] = pose.rpy
+        self.plan = FootstepPlan(self.plan.initial, tuple(steps))
+        self.step_offset = offset.copy()
+        self._set_stance_vrp()
+
+    def _retarget(self, k: int, t_now: float, lo: float, td: float, delta: np.ndarray) -> None:
+        """Move the landing of swing ``k`` (in the air, lift-off ``lo``, touchdown ``td``) by ``delta``
+        (x, y): a min-jerk correction from ``max(t_now, horizontal start)`` to the horizontal end is
+        added to the swing, so the foot stays C^2 and still comes down vertically, at rest."""
+        cfg = self.config
+        t_end = lo + cfg.swing_horizontal_end * (td - lo)
+        t_j = max(t_now, lo + cfg.swing_horizontal_start * (td - lo))
+        T_j = t_end - t_j
+        coef = np.outer(_MIN_JERK, delta)
+        starts, segments = self._retargets.setdefault(k, ([], []))
+        if starts:  # the correction so far, rewritten in the new segment's s: s_i = alpha + beta s
+            T_i, c_i = segments[-1]
+            alpha, beta = (t_j - starts[-1]) / T_i, T_j / T_i
+            power = np.array([1.0])
+            for n in range(6):
+                coef[: n + 1] += np.outer(power, c_i[n])
+                power = np.convolve(power, [alpha, beta])
+        starts.append(t_j)
+        segments.append((T_j, coef))
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
         """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
@@ -479,9 +574,8 @@ class WalkingReference:
                 feet[2, foot, 2] = 0.0
         return out
 
-    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int) -> None:
-        _, A, t0, T, planar = e
-        s = (t - t0) / T
+    def _quintic_basis(self, s: float, T: float) -> np.ndarray:
+        """Rows d^i/dt^i (i = 0, 1, 2) of (1, s, ..., s^5), s = (t - t0) / T."""
         s2 = s * s
         s3 = s2 * s
         s4 = s3 * s
@@ -491,8 +585,19 @@ class WalkingReference:
         B[0] = (1.0, s, s2, s3, s4, s4 * s)
         B[1] = (0.0, iT, 2.0 * s * iT, 3.0 * s2 * iT, 4.0 * s3 * iT, 5.0 * s4 * iT)
         B[2] = (0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
+        return B
+
+    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int) -> None:
+        _, A, t0, T, planar, k = e
+        B = self._quintic_basis((t - t0) / T, T)
         tmp = self._tmp
         np.dot(B, A, out=tmp)
+        fixes = self._retargets.get(k)
+        if fixes is not None and t >= fixes[0][0]:
+            i = bisect_right(fixes[0], t) - 1
+            T_j, coef = fixes[1][i]
+            s = (t - fixes[0][i]) / T_j
+            tmp[:, 0:2] += self._quintic_basis(1.0 if s > 1.0 else s, T_j) @ coef
         feet[0:3, foot, :] = tmp[:, 0:3]
         feet[3, foot, :] = tmp[0, 3:6]
         if planar:
