@@ -36,7 +36,7 @@ def make_policy(folder, bias=None):
     venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
     venv.reset()
     for _ in range(5):
-        venv.step(np.zeros((1, 7), np.float32))
+        venv.step(np.zeros((1, len(ACTION_NAMES)), np.float32))
     model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
     ppo.zero_action_head(model)
     if bias is not None:
@@ -54,7 +54,7 @@ def zero_policy(tmp_path_factory):
     return make_policy(tmp_path_factory.mktemp("zero"))
 
 
-BIAS = np.array([0.5, -0.5, 1.0, 0.3, -0.2, 0.8, 2.0], dtype=np.float32)  # the last is clipped to 1
+BIAS = np.array([0.5, -0.5, 1.0, 0.3, -0.2, 0.8, 2.0, 0.5, -0.5], dtype=np.float32)  # w_effort is clipped to 1
 
 
 @pytest.fixture(scope="module")
@@ -195,10 +195,11 @@ def test_cli_refuses_a_policy_without_statistics(zero_policy, tmp_path):
 
 
 def test_ablation_overrides_switch_residual_groups_off(bias_policy, tmp_path):
-    """--env-kwargs replaces the training run's residual ranges: with both ranges 0 the biased policy
+    """--env-kwargs replaces the training run's residual ranges: with every range 0 the biased policy
     acts exactly like the baseline; --kinds runs one controller only."""
     off = compare.compare(bias_policy, episodes=1, seeds_from=3, terrains=("flat",), seconds=0.3, workers=1,
-                          env_overrides={"timing_range": 0.0, "weight_decades": 0.0})
+                          env_overrides={"timing_range": 0.0, "weight_decades": 0.0, "step_range_x": 0.0,
+                                         "step_range_y": 0.0})
     base, pol = off["flat"]["baseline"]["per_episode"][0], off["flat"]["policy"]["per_episode"][0]
     assert {k: v for k, v in base.items() if k != "return"} == {k: v for k, v in pol.items() if k != "return"}
     on = compare.compare(bias_policy, episodes=1, seeds_from=3, terrains=("flat",), seconds=0.3, workers=1)

@@ -373,6 +373,7 @@ def test_sb3_subproc_vec_env_spawn_and_forkserver_and_async_forkserver(tmp_path)
         """
         import numpy as np, gymnasium as gym
         import toro_gym  # registers the ids in every worker too (spawn and forkserver re-import main)
+        from toro_gym.envs.walk import ACTION_NAMES, OBS_SIZE
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -416,7 +417,7 @@ def test_env_factory_pins_each_worker_to_its_core_and_never_the_main_process():
         pinned = [os.sched_getaffinity(p.pid) for p in envs.processes]
         assert pinned == [{cores[i % len(cores)]} for i in range(3)]
         obs, _ = envs.reset(seed=0)
-        envs.step(np.zeros((3, 7), np.float32))
+        envs.step(np.zeros((3, len(ACTION_NAMES)), np.float32))
         assert np.isfinite(obs).all()
     finally:
         envs.close()

@@ -72,10 +72,10 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     cfg = ppo.config_from_args([
         "--net-arch", "32", "16", "--target-kl", "none", "--no-progress-bar", "--env-kwargs",
         '{"episode_seconds": 5}', "--total-timesteps", "4096", "--activation", "relu",
-        "--init-action", *"0.5 1 0 0 0 0 0".split(),
+        "--init-action", *"0.5 1 0 0 0 0 0 0 0".split(),
     ])
     assert cfg.net_arch == (32, 16) and cfg.target_kl is None and cfg.progress_bar is False
-    assert cfg.init_action == (0.5, 1, 0, 0, 0, 0, 0)
+    assert cfg.init_action == (0.5, 1, 0, 0, 0, 0, 0, 0, 0)
     assert cfg.env_kwargs == {"episode_seconds": 5} and cfg.total_timesteps == 4096
     assert cfg.learning_rate == ppo.TrainConfig().learning_rate  # not given: the default
     assert ppo.TrainConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
@@ -86,8 +86,8 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--activation", "gelu"], "activation"), (["--net-arch", "0"], "net_arch"),
     (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
     (["--init-action", "1", "1"], "init_action"),
-    (["--init-action", *"1.5 0 0 0 0 0 0".split()], "init_action"),
-    (["--init-action", *"1 1 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
+    (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
+    (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
 ])
 def test_invalid_options_name_the_field(argv, field):
     with pytest.raises(ValueError, match=rf"TrainConfig\.{field}"):
@@ -124,7 +124,7 @@ def test_episode_seconds_lengthen_the_time_limit():
         env.reset(seed=0)
         steps, done = 0, False
         while not done:
-            _, _, terminated, truncated, info = env.step(np.zeros(7, np.float32))
+            _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape, np.float32))
             steps, done = steps + 1, terminated or truncated
         assert steps == env.spec.max_episode_steps == 3
         assert info["sim_time_s"] >= seconds - 0.0005  # the episode ran its full length: no early cut
@@ -146,7 +146,7 @@ def test_zeroed_action_head_gives_exactly_the_zero_residual():
     assert np.array_equal(mean, np.zeros_like(mean))
     std = model.policy.log_std.exp().detach().numpy()
     assert np.allclose(std, math.exp(cfg.log_std_init))
-    start = (0.5, 1.0, 0.0, 0.0, -0.25, 0.0, 0.0)
+    start = (0.5, 1.0, 0.0, 0.0, -0.25, 0.0, 0.0, -0.5, 0.25)
     ppo.zero_action_head(model, start)
     mean, _ = model.predict(obs, deterministic=True)
     assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-7)
