@@ -54,7 +54,7 @@ def zero_policy(tmp_path_factory):
     return make_policy(tmp_path_factory.mktemp("zero"))
 
 
-BIAS = np.array([0.5, -0.5, 1.0, 0.3, -0.2, 0.8, 2.0, 0.5, -0.5], dtype=np.float32)  # w_effort is clipped to 1
+BIAS = np.array([0.5, -0.5, 1.0, 0.3, -0.2, 0.8, 2.0, 0.5, -0.5], dtype=np.float32)  # w_effort: clipped to 1
 
 
 @pytest.fixture(scope="module")

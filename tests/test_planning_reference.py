@@ -449,13 +449,15 @@ def test_step_offset_moves_the_footholds_not_yet_landed_and_their_vrp() -> None:
     np.testing.assert_allclose(ref.sample(td).foot_pos[foot], ref.footsteps[k_now].pose.pos, atol=1e-12)
     t_h = lo + 0.8 * (td - lo)
     for t in np.linspace(t_h, td, 5):
-        np.testing.assert_allclose(ref.sample(t).foot_pos[foot, :2], ref.footsteps[k_now].pose.pos[:2], atol=1e-12)
+        landing = ref.footsteps[k_now].pose.pos[:2]
+        np.testing.assert_allclose(ref.sample(t).foot_pos[foot, :2], landing, atol=1e-12)
     # too late in a swing (less than RETARGET_MIN of horizontal motion left): it keeps its target
     lo4, td4, k4 = swings[4]
     target4 = ref.footsteps[k4].pose
     assert ref.replan(lo4 + 0.8 * (td4 - lo4) - 0.5 * RETARGET_MIN, step_offset=(0.0, 0.02))
     assert ref.footsteps[k4].pose == target4
-    assert ref.footsteps[k4 + 1].pose.pos[0] == pytest.approx(nominal[k4 + 1].pose.pos[0] + 0.02 * -math.sin(nominal[k4 + 1].pose.yaw))
+    nom5 = nominal[k4 + 1].pose
+    assert ref.footsteps[k4 + 1].pose.pos[0] == pytest.approx(nom5.x - 0.02 * math.sin(nom5.yaw))
     # once the replan's blend is over, the VRP of a single support is over its (moved) stance foot
     t_blend = t_now + 2 * ref.replan_blend
     for lo_k, td_k, k in ref.single_support_intervals():

@@ -1,10 +1,11 @@
-"""``toro_gym/Walk-v0``: residual step timing, MPC weights and footholds on the model-based walking controller.
+"""``toro_gym/Walk-v0``: residual step timing, MPC weights and footholds on the model-based controller.
 
 The env wraps :class:`toro_gym.sim.ClosedLoop` (the paper's DCM planner, momentum MPC and
 passivity-based whole-body controller at 1 kHz, MuJoCo). One env step runs ``k = policy_dt /
 CONTROL_DT`` control ticks; its action sets residuals on the timing of upcoming steps,
-multipliers on the MPC weight groups and an offset of the upcoming footholds. The spec (spaces, reward, termination, arguments) is the
-docstring of :class:`WalkEnv`; the README section is ``docs/env.md``.
+multipliers on the MPC weight groups and an offset of the upcoming footholds. The spec (spaces,
+reward, termination, arguments) is the docstring of :class:`WalkEnv`; the README section is
+``docs/env.md``.
 """
 
 from __future__ import annotations
@@ -185,9 +186,9 @@ class WalkEnv(gym.Env):
     MPC, passivity-based whole-body control with a contact-wrench QP, 1 kHz, in MuJoCo. Each env
     step runs ``policy_dt / 0.001`` control ticks. The action changes the timing of the steps that
     have not started yet and where they land (the reference is replanned C^2-continuously), and
-    scales the MPC's weight groups. **A zero action is the unmodified controller**: a zero-action episode after
-    ``reset(seed=N)`` reproduces ``python -m eval.rollout --terrain T --policy baseline --seconds S
-    --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
+    scales the MPC's weight groups. **A zero action is the unmodified controller**: a zero-action
+    episode after ``reset(seed=N)`` reproduces ``python -m eval.rollout --terrain T --policy
+    baseline --seconds S --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
 
     ## Action space
     ``Box(-1, 1, (9,), float32)``; names in ``action_names``. Out-of-range components are clipped
@@ -276,7 +277,7 @@ class WalkEnv(gym.Env):
     | timing_range    | 0.3     | [0, r_max]: t_ds (1 - r) >= t_a | relative range of the timing residuals |
     | weight_decades  | 1.0     | [0, 3]                        | decades of the weight multipliers        |
     | step_range_x    | 0.1     | [0, 0.2] m                    | range of the forward foothold offset     |
-    | step_range_y    | 0.05    | [0, w - 0.14] m, w = step width | range of the lateral offset (soles 2 cm apart) |
+    | step_range_y    | 0.05    | [0, w - 0.14] m, w: step width | lateral offset range (soles 2 cm apart) |
     | challenge       | False   | bool, dict, ChallengeConfig   | True in WalkMixed-v0; see ChallengeConfig |
     | w_alive         | 1.0     | [0, 1e3]                      | reward weights, per second               |
     | w_progress      | 1.0     | [0, 1e3]                      |                                          |

@@ -390,7 +390,8 @@ class WalkingReference:
             offset = np.full(1, np.nan)
         if offset.shape != (2,) or not np.all(np.isfinite(offset)):
             raise ValueError(
-                f"WalkingReference.replan.step_offset = {step_offset!r}: must be a finite (forward, left) pair, m"
+                f"WalkingReference.replan.step_offset = {step_offset!r}: "
+                "must be a finite (forward, left) pair, m"
             )
         sched = self.schedule
         if self._n == 0 or t_now >= sched.starts[-1]:
