@@ -6,8 +6,9 @@
 The robot starts standing with its feet at (0, +-W/2, 0) and its CoM at (0, 0, H). Columns:
 ``t, com_{x,y,z}, com_vel_{x,y,z}, com_acc_{x,y,z}, dcm_{x,y,z}, vrp_{x,y,z}, left_{x,y,z},
 right_{x,y,z}, left_contact, right_contact`` (SI units, world frame). The resolved configuration
-is written beside the CSV as ``<csv>.config.json``. ``--replan T,T_SS,T_DS`` (repeatable)
-replans the timing at time T while sampling.
+is written beside the CSV as ``<csv>.config.json``. ``--replan T,T_SS,T_DS[,DX,DY]``
+(repeatable) replans at time T while sampling: the timing, and with DX, DY the (forward, left)
+offset of the footholds not yet landed, m (``WalkingReference.replan(step_offset=)``).
 """
 
 from __future__ import annotations
@@ -55,15 +56,16 @@ def finite_float(text: str) -> float:
     return v
 
 
-def _replan(text: str) -> tuple[float, float, float]:
+def _replan(text: str) -> tuple[float, ...]:
+    """``T,T_SS,T_DS`` or ``T,T_SS,T_DS,DX,DY`` -> a tuple of 3 or 5 floats."""
     parts = text.split(",")
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected T,T_SS,T_DS (three numbers), got {text!r}")
+    expected = f"expected T,T_SS,T_DS or T,T_SS,T_DS,DX,DY (three or five numbers), got {text!r}"
+    if len(parts) not in (3, 5):
+        raise argparse.ArgumentTypeError(expected)
     try:
-        t, ss, ds = (float(p) for p in parts)
+        return tuple(float(p) for p in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected T,T_SS,T_DS (three numbers), got {text!r}") from None
-    return t, ss, ds
+        raise argparse.ArgumentTypeError(expected) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="apex time as a fraction of t_ss",
     )
     p.add_argument(
-        "--replan", type=_replan, action="append", default=[], metavar="T,T_SS,T_DS", help="replan at time T"
+        "--replan", type=_replan, action="append", default=[], metavar="T,T_SS,T_DS[,DX,DY]",
+        help="replan at time T: the timing, and the foothold offset (forward, left) in m"
     )
     return p
 
@@ -156,9 +159,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[str, 
     while True:
         t = k * args.dt
         while replans and replans[0][0] <= t:
-            tr, ss, ds = replans.pop(0)
+            tr, ss, ds, *offset = replans.pop(0)
             try:
-                ref.replan(tr, ss, ds)
+                ref.replan(tr, ss, ds, offset or None)
             except ValueError as err:
                 parser.error(f"--replan: {err}")
         if n_ticks is None and not replans:
@@ -199,7 +202,7 @@ def plot(
     ref: WalkingReference,
     path: Path,
     cfg: GaitConfig,
-    replans: list[tuple[float, float, float]] | None = None,
+    replans: list[tuple[float, ...]] | None = None,
 ) -> None:
     import matplotlib
 
@@ -217,7 +220,7 @@ def plot(
         ax.plot(t, data[:, col[f"vrp_{a}"]], color="tab:green", lw=1.0, ls="--", label="VRP")
         ax.plot(t, data[:, col[f"dcm_{a}"]], color="tab:red", lw=1.4, label="DCM")
         ax.plot(t, data[:, col[f"com_{a}"]], color="k", lw=1.4, label="CoM")
-        for i, (tr, _, _) in enumerate(replans or []):
+        for i, (tr, *_) in enumerate(replans or []):
             ax.axvline(tr, color="tab:purple", lw=0.8, ls=":", label="replan" if i == 0 else None)
         ax.set_ylabel(f"{a} [m]")
         ax.grid(alpha=0.3)
@@ -226,7 +229,11 @@ def plot(
     axes[0].set_title(
         f"Walking reference: {cfg.n_steps} steps of {cfg.step_length:g} m, width {cfg.step_width:g} m, "
         f"t_ss/t_ds {cfg.t_ss:g}/{cfg.t_ds:g} s, dz {cfg.com_height:g} m"
-        + "".join(f"\nreplanned at {t:g} s to t_ss/t_ds {ss:g}/{ds:g} s" for t, ss, ds in replans or [])
+        + "".join(
+            f"\nreplanned at {t:g} s to t_ss/t_ds {ss:g}/{ds:g} s"
+            + (f", footholds offset by ({off[0]:g}, {off[1]:g}) m" if off else "")
+            for t, ss, ds, *off in replans or []
+        )
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -53,6 +53,16 @@ def test_cli_replan_option(tmp_path):
     assert data[-1, 0] == pytest.approx(1.0 + 0.7 * 2 + 0.9 * 2 + 0.3 + 0.4 * 2 + 1.0)
     acc = data[:, 7:10]
     assert np.abs(np.diff(acc, axis=0)).max() < 0.02  # no acceleration step at the replan
+    # with a foothold offset: the footholds not yet landed at 2.3 s move, the CoM stays C^2
+    moved = tmp_path / "m.csv"
+    cli.main([*BASE, "--com-height", "0.9", "--csv", str(moved), "--replan", "2.3,0.7,0.3,0.05,-0.02"])
+    plain = tmp_path / "p.csv"
+    cli.main([*BASE, "--com-height", "0.9", "--csv", str(plain)])
+    m, p = (np.loadtxt(f, delimiter=",", skiprows=1) for f in (moved, plain))
+    feet = slice(16, 22)  # left_{x,y,z}, right_{x,y,z}
+    np.testing.assert_allclose(m[-1, feet] - p[-1, feet], [0.05, -0.02, 0, 0.05, -0.02, 0], atol=1e-9)
+    np.testing.assert_array_equal(m[m[:, 0] < 2.3, feet], p[p[:, 0] < 2.3, feet])
+    assert np.abs(np.diff(m[:, 7:10], axis=0)).max() < 0.02
 
 
 @pytest.mark.parametrize(
@@ -66,6 +76,7 @@ def test_cli_replan_option(tmp_path):
         (["--com-height", "0.9", "--dt", "0"], "--dt"),
         (["--com-height", "nan"], "--com-height"),
         (["--com-height", "0.9", "--replan", "1,2"], "--replan"),
+        (["--com-height", "0.9", "--replan", "1,0.7,0.3,0.1"], "--replan"),
         (["--com-height", "0.9", "--replan", "1.5,0.01,0.3"], "--replan"),
     ],
 )
