@@ -28,7 +28,8 @@ def _reference(cfg: GaitConfig) -> WalkingReference:
 def planning_figures(
     n_plan: int = 100, n_sample: int = 20000, n_replan: int = 200, seed: int = 0
 ) -> dict[str, float]:
-    """Medians in microseconds: ``plan_20_steps_us``, ``sample_us``, ``replan_us``."""
+    """Medians in microseconds: ``plan_20_steps_us``, ``sample_us``, ``replan_us`` (timing) and
+    ``replan_offset_us`` (timing and a foothold offset of up to 5 cm, as a policy's action sets)."""
     cfg = GaitConfig(n_steps=20)
     _reference(cfg)  # warm-up (imports, caches)
     plan = []
@@ -47,27 +48,33 @@ def planning_figures(
         ref.sample(t, out)
         sample.append(time.perf_counter_ns() - t0)
 
-    refs = [_reference(cfg) for _ in range(n_replan)]
-    replan = []
-    for r in refs:
-        t_now = float(rng.uniform(0.1, r.schedule.starts[-1] - 0.05))
-        t_ss, t_ds = float(rng.uniform(0.5, 1.0)), float(rng.uniform(0.15, 0.5))
-        t0 = time.perf_counter_ns()
-        r.replan(t_now, t_ss, t_ds)
-        replan.append(time.perf_counter_ns() - t0)
+    replan: dict[bool, list[int]] = {False: [], True: []}
+    for with_offset in (False, True):
+        for r in [_reference(cfg) for _ in range(n_replan)]:
+            t_now = float(rng.uniform(0.1, r.schedule.starts[-1] - 0.05))
+            t_ss, t_ds = float(rng.uniform(0.5, 1.0)), float(rng.uniform(0.15, 0.5))
+            offset = rng.uniform(-0.05, 0.05, 2) if with_offset else None
+            t0 = time.perf_counter_ns()
+            r.replan(t_now, t_ss, t_ds, offset)
+            replan[with_offset].append(time.perf_counter_ns() - t0)
     return {
         "plan_20_steps_us": float(np.median(plan)) * 1e-3,
         "sample_us": float(np.median(sample)) * 1e-3,
-        "replan_us": float(np.median(replan)) * 1e-3,
+        "replan_us": float(np.median(replan[False])) * 1e-3,
+        "replan_offset_us": float(np.median(replan[True])) * 1e-3,
     }
 
 
-def replan_continuity(n: int = 200, seed: int = 0, d_ss: float = 0.1, d_ds: float = 0.05) -> dict[str, float]:
+def replan_continuity(
+    n: int = 200, seed: int = 0, d_ss: float = 0.1, d_ds: float = 0.05, d_step: float = 0.0
+) -> dict[str, float]:
     """Continuity and VRP transient over ``n`` random replans of the paper's flat gait.
 
     Gait: 8 steps of 0.15 m, t_ss/t_ds 0.7/0.3 s. Each replan happens at a random ``t_now``
     before the final double support and sets ``t_ss = 0.7 + U(-d_ss, d_ss)``,
-    ``t_ds = 0.3 + U(-d_ds, d_ds)``. ``jump_*`` is the worst
+    ``t_ds = 0.3 + U(-d_ds, d_ds)`` and, with ``d_step > 0``, a foothold offset
+    ``U(-d_step, d_step)`` forward and sideways (a swing in the air is retargeted; the nominal VRP
+    below is then that of the moved footholds). ``jump_*`` is the worst
     ``|after.sample(t_now) - before.sample(t_now)|`` (max over axes and feet). For the replans
     made while walking (``t_now >= t_init``), ``vrp_dev_*_m`` are the median / 95th percentile /
     max over replans of the largest horizontal distance between the replanned VRP and the
@@ -95,7 +102,9 @@ def replan_continuity(n: int = 200, seed: int = 0, d_ss: float = 0.1, d_ds: floa
         ref = _reference(cfg)
         t_now = float(rng.uniform(0.05, ref.schedule.starts[-1] - 0.01))
         before = ref.sample(t_now).copy()
-        ref.replan(t_now, 0.7 + float(rng.uniform(-d_ss, d_ss)), 0.3 + float(rng.uniform(-d_ds, d_ds)))
+        offset = rng.uniform(-d_step, d_step, 2) if d_step > 0 else None
+        t_ss, t_ds = 0.7 + float(rng.uniform(-d_ss, d_ss)), 0.3 + float(rng.uniform(-d_ds, d_ds))
+        ref.replan(t_now, t_ss, t_ds, offset)
         after = ref.sample(t_now)
         for k in names:
             worst[k] = max(worst[k], float(np.abs(getattr(after, k) - getattr(before, k)).max()))
@@ -124,6 +133,7 @@ def main() -> int:
         "timing": planning_figures(),
         "replan_small (t_ss +-0.1 s, t_ds +-0.05 s)": replan_continuity(d_ss=0.1, d_ds=0.05),
         "replan_large (t_ss +-0.5 s, t_ds +-0.2 s)": replan_continuity(d_ss=0.5, d_ds=0.2),
+        "replan_step (t_ss +-0.1 s, t_ds +-0.05 s, footholds +-5 cm)": replan_continuity(d_step=0.05),
     }
     print(json.dumps(figures, indent=2))
     return 0
