@@ -208,9 +208,10 @@ class WalkEnv(gym.Env):
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
     current phase keeps its timing). The foothold offset (rounded to 1 mm, in each step's heading
-    frame, from the nominal footstep) applies to every step whose swing starts after the current
-    time, with the VRP over it (``WalkingReference.replan``): a step in the air keeps its target,
-    so holding an offset shifts the rest of the path. ``replan`` is called only when the rounded
+    frame, from the nominal footstep) applies to every step that has not landed, with the VRP over
+    it (``WalkingReference.replan``; a swing in the air is retargeted while its horizontal motion
+    has 0.15 s left); a landed step keeps its foothold, so holding an offset shifts the rest of the
+    path. ``replan`` is called only when the rounded
     timing or offset changes.
     Weights apply from the next MPC solve (every 20 ms; with the default ``policy_dt = 0.02`` every
     action lands on a solve).

@@ -27,10 +27,11 @@ of the paper): constant at the initial CoM height on flat ground.
 
 **Replanning** (``WalkingReference.replan``): the single- and double-support times of every phase
 that starts after ``t_now`` change; the current phase keeps its timing, so the swing foot (and
-the contact schedule up to the next phase) cannot jump. Likewise the footholds of the steps whose
-swing has not started move by an offset (forward, left) from the nominal plan: a step (the
-paper's planner keeps the footsteps fixed; an offset is how a push is caught by stepping), with
-its stance VRP waypoint; a swing in progress keeps its target. The part of the reference before
+the contact schedule up to the next phase) cannot jump. The footholds of the steps that have not
+landed move by an offset (forward, left) from the nominal plan, with the VRP waypoints over them;
+a swing in the air is retargeted by a min-jerk correction of its horizontal path (the paper's
+planner keeps the footsteps fixed; an offset is how a push is caught by stepping). The part of
+the reference before
 ``t_now`` is kept. From ``t_now`` on, the nominal VRP of the new timing is re-anchored exactly
 like the standing-to-walking transition, at the current state instead of at rest:
 
@@ -212,9 +213,9 @@ class WalkingReference:
         self._ss = [float(cfg.t_ss)] * n
         self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
         self._floors: list[list[float] | None] = [None, None]  # per foot: [z, t_from, t_cut, t_until]
-        self._retargets: dict[int, list[tuple[float, float, np.ndarray]]] = {}
-        """Step k -> its swing's horizontal corrections (t_j, T_j, coefficients (6, 2) in s = (t -
-        t_j) / T_j): each the total from t_j on, the last up to t_j taking over at t_j."""
+        self._retargets: dict[int, tuple[list[float], list[tuple[float, np.ndarray]]]] = {}
+        """Step k -> its swing's horizontal corrections: start times t_j and (T_j, coefficients (6, 2)
+        in s = (t - t_j) / T_j); each segment is the total correction from t_j on."""
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
@@ -364,11 +365,12 @@ class WalkingReference:
         step_offset: Sequence[float] | None = None,
     ) -> bool:
         """Set the single-/double-support time of every phase that starts after ``t_now``, and the
-        offset of every step whose swing starts after ``t_now``.
+        offset of every step that has not landed.
 
         ``step_offset`` = (forward, left), m, in each step's heading frame (its yaw), from the
-        nominal footstep (``nominal_plan``): the upcoming footholds, the stances on them, their swings
-        and the VRP over them move; a step that has lifted off keeps its foothold. ``None`` keeps
+        nominal footstep (``nominal_plan``): the footholds, the stances on them, their swings and
+        the VRP over them move; a swing in the air is retargeted if its horizontal motion has
+        ``RETARGET_MIN`` left (else it keeps its foothold, as a landed step does). ``None`` keeps
         that time or offset. The reference stays C^2 at ``t_now`` (module docstring). Returns
         whether anything changed (a replan during the final double support, or with unchanged
         values, is a no-op). Invalid values raise ``ValueError`` naming the field.
@@ -435,15 +437,15 @@ class WalkingReference:
             count[f] += 1
             j, last[f] = last[f], k
             lo, td = sched.starts[1 + 2 * k], sched.ends[1 + 2 * k]
-            in_air = lo <= t_now
-            if td <= t_now or (in_air and lo + cfg.swing_horizontal_end * (td - lo) - t_now < RETARGET_MIN):
+            if td <= t_now:
                 continue
             p = nominal[k].pose
             c, s_ = math.cos(p.yaw), math.sin(p.yaw)
             pose = FootPose(p.x + c * offset[0] - s_ * offset[1], p.y + s_ * offset[0] + c * offset[1],
                             p.z, p.roll, p.pitch, p.yaw)
-            if in_air:
-                self._retarget(k, t_now, lo, td, pose.pos[:2] - step.pose.pos[:2])
+            if lo <= t_now:  # in the air
+                if not self._retarget(k, t_now, lo, td, pose.pos[:2] - step.pose.pos[:2]):
+                    continue
             else:
                 # the swing starts from the previous foothold if that moved too, else where it
                 # started (the landed foothold, or the measured pose of relocate_stance_foot)
@@ -458,14 +460,17 @@ class WalkingReference:
         self.step_offset = offset.copy()
         self._set_stance_vrp()
 
-    def _retarget(self, k: int, t_now: float, lo: float, td: float, delta: np.ndarray) -> None:
+    def _retarget(self, k: int, t_now: float, lo: float, td: float, delta: np.ndarray) -> bool:
         """Move the landing of swing ``k`` (in the air, lift-off ``lo``, touchdown ``td``) by ``delta``
         (x, y): a min-jerk correction from ``max(t_now, horizontal start)`` to the horizontal end is
-        added to the swing, so the foot stays C^2 and still comes down vertically, at rest."""
+        added to the swing, so the foot stays C^2 and still comes down vertically, at rest. Returns
+        False (and changes nothing) if that leaves less than ``RETARGET_MIN``."""
         cfg = self.config
         t_end = lo + cfg.swing_horizontal_end * (td - lo)
         t_j = max(t_now, lo + cfg.swing_horizontal_start * (td - lo))
         T_j = t_end - t_j
+        if T_j < RETARGET_MIN:
+            return False
         coef = np.outer(_MIN_JERK, delta)
         starts, segments = self._retargets.setdefault(k, ([], []))
         if starts:  # the correction so far, rewritten in the new segment's s: s_i = alpha + beta s
@@ -477,6 +482,7 @@ class WalkingReference:
                 power = np.convolve(power, [alpha, beta])
         starts.append(t_j)
         segments.append((T_j, coef))
+        return True
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
         """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
