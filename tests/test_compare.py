@@ -17,9 +17,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from toro_gym.envs.walk import ACTION_NAMES
+
 ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
 from eval import compare  # noqa: E402
-from toro_gym.envs.walk import ACTION_NAMES  # noqa: E402
 
 POLICY_DT = 0.01  # the policies' training env step: eval.compare must take it from config.json
 PER_KIND_KEYS = ("fall_rate", "fall_rate_ci95", "distance_m_mean", "dcm_err_mean_mm", "com_err_mean_mm",

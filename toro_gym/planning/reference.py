@@ -224,6 +224,7 @@ class WalkingReference:
         # sampling scratch
         self._basis = np.zeros((3, 6))
         self._tmp = np.zeros((3, 6))
+        self._fix = np.zeros((3, 2))
 
     @classmethod
     def from_gait(
@@ -269,9 +270,12 @@ class WalkingReference:
         def vrp_point(p: FootPose) -> np.ndarray:
             return np.array([p.x, p.y, p.z + self.vrp_height])
 
-        self._stance_vrp = [vrp_point(plan.feet_before(k)[1 - s.foot]) for k, s in enumerate(plan.steps)]
-        fl, fr = plan.final
-        self.vrp_final = x0.copy() if self._n == 0 else 0.5 * (vrp_point(fl) + vrp_point(fr))
+        feet = list(plan.initial)  # one pass over the steps (plan.feet_before(k) for every k)
+        self._stance_vrp = []
+        for s in plan.steps:
+            self._stance_vrp.append(vrp_point(feet[1 - s.foot]))
+            feet[s.foot] = s.pose
+        self.vrp_final = x0.copy() if self._n == 0 else 0.5 * (vrp_point(feet[LEFT]) + vrp_point(feet[RIGHT]))
 
     def _set_schedule(self) -> None:
         cfg = self.config
@@ -407,7 +411,6 @@ class WalkingReference:
         moved = not np.array_equal(offset, self.step_offset)
         if ss == self._ss and ds == self._ds and not moved:
             return False
-        state = self._dcm.sample(max(t_now, 0.0))
         if moved:
             self._offset_steps(t_now, offset)
         self._ss, self._ds = ss, ds
@@ -415,7 +418,8 @@ class WalkingReference:
         if t_now <= 0.0:
             x0 = self.com_init
             self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
-        else:
+        else:  # the old DCM trajectory is still in place: anchor the tail at its state
+            state = self._dcm.sample(t_now)
             x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
             tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
             self._dcm = self._dcm.spliced(t_now, tail)
@@ -604,7 +608,8 @@ class WalkingReference:
             i = bisect_right(fixes[0], t) - 1
             T_j, coef = fixes[1][i]
             s = (t - fixes[0][i]) / T_j
-            tmp[:, 0:2] += self._quintic_basis(1.0 if s > 1.0 else s, T_j) @ coef
+            np.dot(self._quintic_basis(1.0 if s > 1.0 else s, T_j), coef, out=self._fix)
+            tmp[:, 0:2] += self._fix
         feet[0:3, foot, :] = tmp[:, 0:3]
         feet[3, foot, :] = tmp[0, 3:6]
         if planar:
