@@ -1,0 +1,241 @@
+"""What drives the baseline's falls on the mixed challenge course: one factor changed at a time.
+
+    python -m eval.fall_factors --episodes 24 --seeds-from 100 --json out/fall_factors.json \
+        [--variants baseline no_pushes ...] [--markdown out/fall_factors.md]
+
+Every variant runs ``toro_gym/WalkMixed-v0`` on the same seeds (episode ``i`` is ``reset(seed=seeds_from
++ i)``) and changes one thing from the zero-action baseline: a challenge component switched off, a
+terrain or controller parameter (a dotted ``SimConfig`` path, set on the env's ``base_config`` before
+every reset), a constant action, or a hand-written feedback rule on the foothold residual. So it asks
+two questions a residual policy depends on: which disturbance causes the falls, and whether any
+handle the policy has (or a controller gain it lacks) moves the fall rate at all.
+
+The JSON is ``{variant: {...}}`` with ``doc``, ``fall_rate``, ``fall_rate_ci95`` (Wilson), ``falls``,
+``episodes``, ``falls_by_patch`` (the mixed-course patch under the CoM at the fall), ``paired`` (against
+``baseline`` on the same seeds: ``only_baseline_fell``, ``only_variant_fell``, ``both_fell`` and the
+exact two-sided sign-test ``p_value`` on the discordant seeds) and ``per_episode``. With the default 24
+seeds a change from 12 to 8 falls is well inside the noise: read ``p_value``, not the difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import multiprocessing
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval._io import emit_json
+from eval.compare import wilson_interval
+
+ENV_ID = "toro_gym/WalkMixed-v0"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One change from the zero-action baseline."""
+
+    doc: str
+    """What changes, in words."""
+    challenge: dict[str, float] = field(default_factory=dict)
+    """``ChallengeConfig`` fields replacing the course's (WalkMixed-v0's) challenge."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """Dotted ``SimConfig`` paths (``terrain.grass_timeconst``, ``wbc.qp.cop_margin``) and their values."""
+    action: dict[str, float] = field(default_factory=dict)
+    """Constant action components by name (``WalkEnv.action_names``), each in [-1, 1]; others 0."""
+    dcm_foothold_gain: float = 0.0
+    """K of the rule foothold offset = K (xi - xi_ref)_xy (clipped to the env's step ranges); 0 = off."""
+
+
+VARIANTS: dict[str, Variant] = {
+    "baseline": Variant("the course as registered, zero action"),
+    "no_pushes": Variant("no torso pushes", challenge={"push_force": 0.0}),
+    "no_sensor_noise": Variant("no sensor noise", challenge={"sensor_noise": 0.0}),
+    "no_model_mismatch": Variant("exact link masses and friction",
+                                 challenge={"mass_scale": 0.0, "friction_scale": 0.0}),
+    "stiff_grass": Variant("grass contact time constant 0.02 s (MuJoCo's default) instead of 0.1 s",
+                           config={"terrain.grass_timeconst": 0.02}),
+    "grass_friction_1": Variant("grass friction 1.0 instead of 0.5", config={"terrain.grass_friction": 1.0}),
+    "cop_margin_3cm": Variant("contact QP CoP margin 3 cm instead of 1 cm",
+                              config={"wbc.qp.cop_margin": 0.03}),
+    "stance_damping_x4": Variant("stance-foot rotational damping 60 instead of 15 N m s/rad",
+                                 config={"wbc.d_stab_rot": 60.0}),
+    "dcm_gain_x1.5": Variant("DCM gain k_xi 4.5 instead of 3 1/s", config={"wbc.k_xi": (4.5, 4.5, 4.5)}),
+    "waist_gains_x0.5": Variant("waist stiffness and damping halved",
+                                config={"wbc.k_waist": (300.0, 300.0, 150.0),
+                                        "wbc.d_waist": (30.0, 30.0, 15.0)}),
+    "t_ss_minus30": Variant("single support 30 % shorter (action t_ss = -1)", action={"t_ss": -1.0}),
+    "t_ss_plus30": Variant("single support 30 % longer (action t_ss = +1)", action={"t_ss": 1.0}),
+    "w_cop_x10": Variant("MPC CoP weight x 10 (action w_cop = +1)", action={"w_cop": 1.0}),
+    "w_angmom_x10": Variant("MPC angular-momentum weight x 10 (action w_angmom = +1)",
+                            action={"w_angmom": 1.0}),
+    "dcm_foothold_k1": Variant("footholds moved by the DCM error (rule, K = 1)", dcm_foothold_gain=1.0),
+}
+"""The variants ``--variants`` can name; the default runs all of them."""
+
+
+def with_overrides(obj: Any, overrides: dict[str, Any], owner: str = "SimConfig") -> Any:
+    """A copy of the (nested, frozen) dataclass ``obj`` with dotted-path fields replaced; an unknown
+    name raises ``ValueError`` listing the valid ones at that level. The dataclasses validate values."""
+    groups: dict[str, dict[str, Any]] = {}
+    direct: dict[str, Any] = {}
+    for path, value in overrides.items():
+        head, _, rest = path.partition(".")
+        names = [f.name for f in dataclasses.fields(obj)]
+        if head not in names:
+            raise ValueError(f"{owner}: unknown field {head!r} in {path!r}; valid: {names}")
+        if rest:
+            groups.setdefault(head, {})[rest] = value
+        else:
+            direct[head] = value
+    for head, sub in groups.items():
+        child = getattr(obj, head)
+        if not dataclasses.is_dataclass(child):
+            raise ValueError(f"{owner}.{head} is not a config object: {list(sub)} cannot be set inside it")
+        direct[head] = with_overrides(child, sub, f"{owner}.{head}")
+    return dataclasses.replace(obj, **direct)
+
+
+def constant_action(v: Variant, names: tuple[str, ...]) -> np.ndarray:
+    """The variant's constant action (zero where it names no component)."""
+    action = np.zeros(len(names))
+    for name, value in v.action.items():
+        action[names.index(name)] = value
+    return action
+
+
+def sign_test_p(b: int, c: int) -> float:
+    """Exact two-sided sign test on ``b`` vs ``c`` discordant pairs (McNemar's exact test)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(b, c) + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+# ---------------------------------------------------------------------------- episodes (worker side)
+def run_episode(task: dict[str, Any]) -> dict[str, Any]:
+    """One episode of ``task["variant"]`` at ``task["seed"]`` (``seconds``: None = the id's 20 s)."""
+    import gymnasium as gym
+
+    import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
+    from toro_gym.envs.vector import make_kwargs
+
+    v = VARIANTS[task["variant"]]
+    kw: dict[str, Any] = {}
+    if v.challenge:
+        kw["challenge"] = dict(v.challenge)
+    if task["seconds"] is not None:
+        kw["episode_seconds"] = task["seconds"]
+    env = gym.make(ENV_ID, **make_kwargs(kw))
+    u = env.unwrapped
+    u.base_config = with_overrides(u.base_config, v.config)
+    action = constant_action(v, u.action_names)
+    foothold = slice(u.action_names.index("step_x"), u.action_names.index("step_y") + 1)
+    _, info = env.reset(seed=task["seed"])
+    done = False
+    while not done:
+        if v.dcm_foothold_gain:
+            err = info["dcm"][:2] - info["dcm_ref"][:2]
+            action[foothold] = np.clip(v.dcm_foothold_gain * err / u.step_range, -1.0, 1.0)
+        _, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    loop = u.loop
+    x = float(loop.data.subtree_com[loop.pelvis_id][0])
+    patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
+    env.close()
+    return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
+            "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch}
+
+
+def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds: float | None = None,
+        workers: int = 2) -> dict[str, Any]:
+    """Every variant on the same seeds; returns the JSON dict (``baseline`` is always run)."""
+    bad = sorted(set(variants) - set(VARIANTS))
+    if bad:
+        raise ValueError(f"fall_factors: unknown variant(s) {bad}; valid: {list(VARIANTS)}")
+    if episodes < 1:
+        raise ValueError(f"fall_factors: episodes = {episodes}: must be at least 1")
+    names = ("baseline", *[v for v in variants if v != "baseline"])
+    seeds = range(seeds_from, seeds_from + episodes)
+    tasks = [dict(variant=v, seed=s, seconds=seconds) for v in names for s in seeds]
+    n_proc = max(1, min(workers, len(tasks)))
+    if n_proc == 1:
+        results = [run_episode(t) for t in tasks]
+    else:
+        with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
+            results = pool.map(run_episode, tasks, chunksize=1)
+    by_variant = {v: [r for t, r in zip(tasks, results) if t["variant"] == v] for v in names}
+    base_fell = [e["fell"] for e in by_variant["baseline"]]
+    out: dict[str, Any] = {}
+    for v, eps in by_variant.items():
+        fell = [e["fell"] for e in eps]
+        falls = sum(fell)
+        only_b = sum(b and not f for b, f in zip(base_fell, fell))
+        only_v = sum(f and not b for b, f in zip(base_fell, fell))
+        out[v] = {
+            "doc": VARIANTS[v].doc,
+            "fall_rate": falls / len(eps),
+            "fall_rate_ci95": wilson_interval(falls, len(eps)),
+            "falls": falls,
+            "episodes": len(eps),
+            "falls_by_patch": dict(Counter(e["patch"] for e in eps if e["fell"])),
+            "paired": {"only_baseline_fell": only_b, "only_variant_fell": only_v,
+                       "both_fell": sum(b and f for b, f in zip(base_fell, fell)),
+                       "p_value": sign_test_p(only_b, only_v)},
+            "per_episode": eps,
+        }
+    return out
+
+
+def markdown(result: dict[str, Any], meta: str) -> str:
+    """The result as a markdown table."""
+    lines = [meta, "", "| variant | change | falls | fall rate [95 % CI] | falls on grass / mattress | "
+             "only baseline / only variant fell | sign-test p |", "|---|---|---|---|---|---|---|"]
+    for v, r in result.items():
+        lo, hi = r["fall_rate_ci95"]
+        fp, pr = r["falls_by_patch"], r["paired"]
+        lines.append(f"| {v} | {r['doc']} | {r['falls']}/{r['episodes']} | {r['fall_rate']:.2f} "
+                     f"[{lo:.2f}, {hi:.2f}] | {fp.get('grass', 0)} / {fp.get('mattress', 0)} | "
+                     f"{pr['only_baseline_fell']} / "
+                     f"{pr['only_variant_fell']} | {pr['p_value']:.2g} |")
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval.fall_factors", description=__doc__.splitlines()[0])
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME",
+                   help=f"variants to run (baseline always runs); valid: {', '.join(VARIANTS)}")
+    p.add_argument("--episodes", type=int, default=24, help="seeds per variant")
+    p.add_argument("--seeds-from", type=int, default=100, help="first seed (100-139: the tuning seeds)")
+    p.add_argument("--seconds", type=float, default=None, help="episode length, s (default: the id's 20 s)")
+    p.add_argument("--workers", type=int, default=2, help="episode processes")
+    p.add_argument("--json", type=Path, default=None, help="write the JSON here too")
+    p.add_argument("--markdown", type=Path, default=None, help="write the markdown table here")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        result = run(tuple(args.variants), args.episodes, args.seeds_from, args.seconds, args.workers)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    emit_json(result, args.json)
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        meta = (f"`python -m eval.fall_factors --episodes {args.episodes} --seeds-from {args.seeds_from}`: "
+                f"{ENV_ID}, seeds {args.seeds_from}-{args.seeds_from + args.episodes - 1}.")
+        args.markdown.write_text(markdown(result, meta))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
