@@ -50,7 +50,8 @@ class Variant:
     action: dict[str, float] = field(default_factory=dict)
     """Constant action components by name (``WalkEnv.action_names``), each in [-1, 1]; others 0."""
     dcm_foothold_gain: float = 0.0
-    """K of the rule foothold offset = K (xi - xi_ref)_xy (clipped to the env's step ranges); 0 = off."""
+    """K of the rule foothold offset = K (xi - xi_ref)_xy, clipped to the env's step ranges; 0 = off. The
+    DCM error is in the world frame, which is every step's heading frame on the straight course."""
 
 
 VARIANTS: dict[str, Variant] = {
