@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def emit_json(data: dict, path: Path | None) -> str:
@@ -14,3 +17,13 @@ def emit_json(data: dict, path: Path | None) -> str:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text + "\n")
     return text
+
+
+def map_episodes(fn: Callable[[dict], Any], tasks: list[dict], workers: int) -> list[Any]:
+    """``[fn(t) for t in tasks]``, in ``workers`` spawned processes when more than one (spawn: fresh
+    interpreters, since torch and OpenMP threads do not survive a fork). ``fn`` must be importable."""
+    n_proc = max(1, min(workers, len(tasks)))
+    if n_proc == 1:
+        return [fn(t) for t in tasks]
+    with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
+        return pool.map(fn, tasks, chunksize=1)

@@ -28,13 +28,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the video (
 import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
-import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from eval._io import map_episodes  # noqa: E402
 from toro_gym import WALK_POLICY_DT, WALK_TERRAINS  # noqa: E402
 from toro_gym.constants import GRAVITY, TOTAL_MASS  # noqa: E402
 
@@ -209,15 +209,9 @@ def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[st
             extra = dict(terrain=VIDEO_TERRAIN, kind="policy", seed=seeds_from, video=str(video))
             tasks.append({**tasks[0], **extra})
     results: list[dict | None] = [None] * len(tasks)
-    n_proc = max(1, min(workers, len(tasks)))
-    if n_proc == 1:
-        results = [run_episode(t) for t in tasks]
-    else:
-        # spawn: fresh interpreters (torch and OpenMP threads do not survive a fork)
-        with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
-            order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
-            for i, res in zip(order, pool.imap(run_episode, [tasks[i] for i in order])):
-                results[i] = res
+    order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
+    for i, res in zip(order, map_episodes(run_episode, [tasks[i] for i in order], workers)):
+        results[i] = res
     out: dict[str, Any] = {}
     for t in terrains:
         out[t] = {}

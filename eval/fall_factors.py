@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import multiprocessing
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from eval._io import emit_json
+from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
 
 ENV_ID = "toro_gym/WalkMixed-v0"
@@ -166,12 +165,7 @@ def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds
     names = ("baseline", *[v for v in variants if v != "baseline"])
     seeds = range(seeds_from, seeds_from + episodes)
     tasks = [dict(variant=v, seed=s, seconds=seconds) for v in names for s in seeds]
-    n_proc = max(1, min(workers, len(tasks)))
-    if n_proc == 1:
-        results = [run_episode(t) for t in tasks]
-    else:
-        with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
-            results = pool.map(run_episode, tasks, chunksize=1)
+    results = map_episodes(run_episode, tasks, workers)
     by_variant = {v: [r for t, r in zip(tasks, results) if t["variant"] == v] for v in names}
     base_fell = [e["fell"] for e in by_variant["baseline"]]
     out: dict[str, Any] = {}
