@@ -8,13 +8,17 @@ Every variant runs ``toro_gym/WalkMixed-v0`` on the same seeds (episode ``i`` is
 terrain or controller parameter (a dotted ``SimConfig`` path, set on the env's ``base_config`` before
 every reset), a constant action, or a hand-written feedback rule on the foothold residual. So it asks
 two questions a residual policy depends on: which disturbance causes the falls, and whether any
-handle the policy has (or a controller gain it lacks) moves the fall rate at all.
+handle the policy has (or a controller gain it lacks) moves the fall rate at all. The stepping
+variants widen the env's foothold ranges (``env``) and move the footholds by the DCM error, optionally
+predicted to the next touchdown (capture-point stepping, ``dcm_foothold_predict``).
 
 The JSON is ``{variant: {...}}`` with ``doc``, ``fall_rate``, ``fall_rate_ci95`` (Wilson), ``falls``,
 ``episodes``, ``falls_by_patch`` (the mixed-course patch under the CoM at the fall), ``paired`` (against
 ``baseline`` on the same seeds: ``only_baseline_fell``, ``only_variant_fell``, ``both_fell`` and the
-exact two-sided sign-test ``p_value`` on the discordant seeds) and ``per_episode``. With the default 24
-seeds a change from 12 to 8 falls is well inside the noise: read ``p_value``, not the difference.
+exact two-sided sign-test ``p_value`` on the discordant seeds), ``falls_by_push`` (``"<support>/<direction>"``
+of each push at its onset, :func:`push_class`: ``{"pushes", "falls"}``, a push counted as a fall when the
+episode falls before the next push) and ``per_episode``. With the default 24 seeds a change from 12 to 8
+falls is well inside the noise: read ``p_value``, not the difference.
 """
 
 from __future__ import annotations
@@ -48,10 +52,19 @@ class Variant:
     """Dotted ``SimConfig`` paths (``terrain.grass_timeconst``, ``wbc.qp.cop_margin``) and their values."""
     action: dict[str, float] = field(default_factory=dict)
     """Constant action components by name (``WalkEnv.action_names``), each in [-1, 1]; others 0."""
+    env: dict[str, float] = field(default_factory=dict)
+    """``WalkEnv`` keyword arguments (``step_range_x``, ``step_range_y``), validated by the env."""
     dcm_foothold_gain: float = 0.0
-    """K of the rule foothold offset = K (xi - xi_ref)_xy, clipped to the env's step ranges; 0 = off. The
-    DCM error is in the world frame, which is every step's heading frame on the straight course."""
+    """K of the rule foothold offset (:func:`dcm_foothold_action`), clipped to the env's step ranges;
+    0 = off. The DCM error is in the world frame, which is every step's heading frame on the straight
+    course."""
+    dcm_foothold_predict: bool = False
+    """Scale the rule's DCM error by ``exp(tau / b)``, ``tau`` the time to the next touchdown: the error
+    it grows to by then if the CoP stays on its reference (capture-point stepping)."""
 
+
+_WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
+"""The env's widest foothold ranges on the course (forward; sideways, the soles 2 cm apart)."""
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -70,12 +83,20 @@ VARIANTS: dict[str, Variant] = {
     "waist_gains_x0.5": Variant("waist stiffness and damping halved",
                                 config={"wbc.k_waist": (300.0, 300.0, 150.0),
                                         "wbc.d_waist": (30.0, 30.0, 15.0)}),
+    "torque_priority_x10": Variant("contact-QP weight of the CoM wrench's torque rows 1e4 instead of 1e3",
+                                   config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
     "t_ss_minus30": Variant("single support 30 % shorter (action t_ss = -1)", action={"t_ss": -1.0}),
     "t_ss_plus30": Variant("single support 30 % longer (action t_ss = +1)", action={"t_ss": 1.0}),
     "w_cop_x10": Variant("MPC CoP weight x 10 (action w_cop = +1)", action={"w_cop": 1.0}),
     "w_angmom_x10": Variant("MPC angular-momentum weight x 10 (action w_angmom = +1)",
                             action={"w_angmom": 1.0}),
     "dcm_foothold_k1": Variant("footholds moved by the DCM error (rule, K = 1)", dcm_foothold_gain=1.0),
+    "dcm_foothold_k1_wide": Variant("footholds moved by the DCM error (K = 1), ranges 0.2 m / 0.06 m",
+                                    env=_WIDE, dcm_foothold_gain=1.0),
+    "capture_k1_wide": Variant("footholds moved by the DCM error predicted to touchdown (K = 1), ranges "
+                               "0.2 m / 0.06 m", env=_WIDE, dcm_foothold_gain=1.0, dcm_foothold_predict=True),
+    "capture_k0.5_wide": Variant("the same with K = 0.5", env=_WIDE, dcm_foothold_gain=0.5,
+                                 dcm_foothold_predict=True),
 }
 """The variants ``--variants`` can name; the default runs all of them."""
 
@@ -110,6 +131,33 @@ def constant_action(v: Variant, names: tuple[str, ...]) -> np.ndarray:
     return action
 
 
+def dcm_foothold_action(dcm_err: np.ndarray, gain: float, step_range: np.ndarray, tau: float | None = None,
+                        b: float = 1.0) -> np.ndarray:
+    """The rule's (step_x, step_y) action: ``gain (xi - xi_ref)_xy``, times ``exp(tau / b)`` when ``tau``
+    (s, the time to the next touchdown; ``b`` the DCM time constant, s) is given, in units of the env's
+    ``step_range`` (m) and clipped to [-1, 1]. ``exp(tau / b)`` is how a DCM error grows while the CoP
+    stays on its reference (``d/dt (xi - xi_ref) = (xi - xi_ref) / b``, paper eq. (1))."""
+    scale = gain if tau is None else gain * math.exp(max(tau, 0.0) / b)
+    return np.clip(scale * np.asarray(dcm_err[:2], dtype=float) / step_range, -1.0, 1.0)
+
+
+def push_class(force_xy: tuple[float, float], contact: tuple[bool, bool]) -> str:
+    """``"<support>/<direction>"`` of a horizontal push (world frame, the course runs along +x) given the
+    planned contact (left, right) at its onset: in single support ``forward``, ``backward``, ``outward``
+    (towards the stance foot's side) or ``inward``, in double support ``forward``, ``backward`` or
+    ``lateral``; the larger of the two components decides."""
+    fx, fy = force_xy
+    left, right = contact
+    if left and right:
+        if abs(fy) > abs(fx):
+            return "double/lateral"
+        return "double/forward" if fx > 0 else "double/backward"
+    if abs(fy) > abs(fx):
+        side = 1.0 if left else -1.0
+        return "single/outward" if fy * side > 0 else "single/inward"
+    return "single/forward" if fx > 0 else "single/backward"
+
+
 def sign_test_p(b: int, c: int) -> float:
     """Exact two-sided sign test on ``b`` vs ``c`` discordant pairs (McNemar's exact test)."""
     n = b + c
@@ -128,7 +176,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     from toro_gym.envs.vector import make_kwargs
 
     v = VARIANTS[task["variant"]]
-    kw: dict[str, Any] = {}
+    kw: dict[str, Any] = dict(v.env)
     if v.challenge:
         kw["challenge"] = dict(v.challenge)
     if task["seconds"] is not None:
@@ -139,19 +187,29 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     action = constant_action(v, u.action_names)
     foothold = slice(u.action_names.index("step_x"), u.action_names.index("step_y") + 1)
     _, info = env.reset(seed=task["seed"])
+    loop = u.loop
+    pushes = loop.cfg.pushes
+    push_classes: list[str] = []
     done = False
     while not done:
+        t = loop.t
+        while len(push_classes) < len(pushes) and pushes[len(push_classes)].t <= t:
+            push_classes.append(push_class(pushes[len(push_classes)].force, tuple(loop.sample.contact)))
         if v.dcm_foothold_gain:
-            err = info["dcm"][:2] - info["dcm_ref"][:2]
-            action[foothold] = np.clip(v.dcm_foothold_gain * err / u.step_range, -1.0, 1.0)
+            tau = None
+            if v.dcm_foothold_predict:
+                tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
+            action[foothold] = dcm_foothold_action(info["dcm"] - info["dcm_ref"], v.dcm_foothold_gain,
+                                                   u.step_range, tau, loop.wbc.b)
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-    loop = u.loop
+    t_end = loop.t
     x = float(loop.data.subtree_com[loop.pelvis_id][0])
     patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
     env.close()
     return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
-            "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch}
+            "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch,
+            "pushes": push_records(pushes, push_classes, bool(terminated), t_end)}
 
 
 def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds: float | None = None,
@@ -181,12 +239,30 @@ def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds
             "falls": falls,
             "episodes": len(eps),
             "falls_by_patch": dict(Counter(e["patch"] for e in eps if e["fell"])),
+            "falls_by_push": push_outcomes(eps),
             "paired": {"only_baseline_fell": only_b, "only_variant_fell": only_v,
                        "both_fell": sum(b and f for b, f in zip(base_fell, fell)),
                        "p_value": sign_test_p(only_b, only_v)},
             "per_episode": eps,
         }
     return out
+
+
+def push_records(pushes: tuple, classes: list[str], fell: bool, t_end: float) -> list[dict[str, Any]]:
+    """One record per push that started (``classes[i]`` is push ``i``'s :func:`push_class`): onset ``t``
+    (s), ``impulse_Ns``, ``class`` and ``fell``, true for the last push before a fall at ``t_end`` (s)."""
+    starts = [p.t for p in pushes[: len(classes)]] + [math.inf]
+    return [{"t": p.t, "impulse_Ns": math.hypot(*p.force) * p.duration, "class": c,
+             "fell": fell and starts[i] <= t_end < starts[i + 1]}
+            for i, (p, c) in enumerate(zip(pushes, classes))]
+
+
+def push_outcomes(episodes: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """``{class: {"pushes", "falls"}}`` over the episodes' pushes (classes sorted by name)."""
+    pushes = [p for e in episodes for p in e["pushes"]]
+    return {c: {"pushes": sum(p["class"] == c for p in pushes), "falls": sum(p["class"] == c and p["fell"]
+                                                                           for p in pushes)}
+            for c in sorted({p["class"] for p in pushes})}
 
 
 def markdown(result: dict[str, Any], meta: str) -> str:
@@ -200,6 +276,13 @@ def markdown(result: dict[str, Any], meta: str) -> str:
                      f"[{lo:.2f}, {hi:.2f}] | {fp.get('grass', 0)} / {fp.get('mattress', 0)} | "
                      f"{pr['only_baseline_fell']} / "
                      f"{pr['only_variant_fell']} | {pr['p_value']:.2g} |")
+    base = result.get("baseline")
+    if base is not None and base["falls_by_push"]:
+        lines += ["", "Baseline pushes by support phase and direction at onset (a fall before the next push "
+                  "counts for the push):", "", "| push | pushes | falls | falls per push |",
+                  "|---|---|---|---|"]
+        for c, n in base["falls_by_push"].items():
+            lines.append(f"| {c} | {n['pushes']} | {n['falls']} | {n['falls'] / n['pushes']:.2f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -208,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME",
                    help=f"variants to run (baseline always runs); valid: {', '.join(VARIANTS)}")
     p.add_argument("--episodes", type=int, default=24, help="seeds per variant")
-    p.add_argument("--seeds-from", type=int, default=100, help="first seed (100-139: the tuning seeds)")
+    p.add_argument("--seeds-from", type=int, default=100, help="first seed (100-199: the tuning seeds)")
     p.add_argument("--seconds", type=float, default=None, help="episode length, s (default: the id's 20 s)")
     p.add_argument("--workers", type=int, default=2, help="episode processes")
     p.add_argument("--json", type=Path, default=None, help="write the JSON here too")

@@ -5,16 +5,30 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
 from scipy.stats import binomtest
 
 from eval import fall_factors
-from eval.fall_factors import VARIANTS, sign_test_p, with_overrides
-from toro_gym.envs.walk import ACTION_NAMES, ChallengeConfig
+from eval.fall_factors import (
+    VARIANTS,
+    dcm_foothold_action,
+    push_class,
+    push_outcomes,
+    push_records,
+    sign_test_p,
+    with_overrides,
+)
+from toro_gym.envs.walk import ACTION_NAMES, ChallengeConfig, WalkEnv
 from toro_gym.scenarios import default_config
+from toro_gym.sim import Push
 
 VARIANT_KEYS = {
-    "doc", "fall_rate", "fall_rate_ci95", "falls", "episodes", "falls_by_patch", "paired", "per_episode",
+    "doc", "fall_rate", "fall_rate_ci95", "falls", "episodes", "falls_by_patch", "falls_by_push", "paired",
+    "per_episode",
 }
 
 
@@ -40,9 +54,55 @@ def test_every_variant_is_a_valid_change():
         ChallengeConfig.resolve(dict(v.challenge))
         assert set(v.action) <= set(ACTION_NAMES), name
         assert all(-1.0 <= a <= 1.0 for a in v.action.values()), name
+        WalkEnv(terrain="mixed", **v.env)  # the env validates its keyword arguments
+        assert v.dcm_foothold_gain > 0 or not v.dcm_foothold_predict, name
     assert VARIANTS["baseline"] == fall_factors.Variant(VARIANTS["baseline"].doc)
     a = fall_factors.constant_action(VARIANTS["w_cop_x10"], ACTION_NAMES)
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0
+
+
+def test_predicted_foothold_is_the_dcm_error_at_touchdown_under_eq1():
+    """With the CoP on its reference, (1) leaves d/dt e = e / b for the DCM error e = xi - xi_ref: the
+    predicted rule moves the foothold by K e(t + tau), integrated here numerically."""
+    b, tau, gain, err = 0.3, 0.45, 0.8, np.array([0.012, -0.007, 0.3])
+    e_td = solve_ivp(lambda t, e: e / b, (0.0, tau), err[:2], rtol=1e-10, atol=1e-12).y[:, -1]
+    step_range = np.array([0.2, 0.06])
+    np.testing.assert_allclose(dcm_foothold_action(err, gain, step_range, tau, b) * step_range, gain * e_td,
+                               rtol=1e-7)
+    np.testing.assert_allclose(dcm_foothold_action(err, gain, step_range), gain * err[:2] / step_range)
+    np.testing.assert_array_equal(dcm_foothold_action(10 * err, gain, step_range, tau, b), [1.0, -1.0])
+
+
+_SUPPORTS = st.sampled_from([(True, False), (False, True), (True, True)])
+
+
+@given(st.floats(-200, 200), st.floats(-200, 200), _SUPPORTS)
+def test_push_class_is_mirror_symmetric(fx, fy, contact):
+    """Mirroring the push (y -> -y) and the feet keeps its class; forward/backward flip with x."""
+    mirrored = push_class((fx, -fy), contact[::-1])
+    assert push_class((fx, fy), contact) == mirrored
+    c = push_class((fx, fy), contact)
+    assert c.split("/")[0] == ("double" if all(contact) else "single")
+    if abs(fx) > abs(fy):
+        assert c.endswith("forward" if fx > 0 else "backward")
+
+
+def test_push_class_names_outward_towards_the_stance_foot():
+    assert push_class((0.0, 50.0), (True, False)) == "single/outward"  # left stance, pushed left
+    assert push_class((0.0, 50.0), (False, True)) == "single/inward"
+    assert push_class((10.0, -50.0), (True, True)) == "double/lateral"
+    assert push_class((-60.0, 5.0), (True, True)) == "double/backward"
+
+
+def test_a_fall_counts_for_the_last_push_before_it():
+    pushes = (Push(2.0, (30.0, 40.0), 0.2), Push(5.0, (0.0, -60.0), 0.2), Push(9.0, (10.0, 0.0), 0.2))
+    classes = ["double/lateral", "single/outward"]  # the third push never started
+    recs = push_records(pushes, classes, True, 6.5)
+    assert [r["fell"] for r in recs] == [False, True] and recs[0]["impulse_Ns"] == pytest.approx(10.0)
+    assert not any(r["fell"] for r in push_records(pushes, classes, False, 20.0))
+    episodes = [{"pushes": recs}, {"pushes": push_records(pushes, ["single/outward"] * 3, False, 20.0)}]
+    assert push_outcomes(episodes) == {"double/lateral": {"pushes": 1, "falls": 0},
+                                       "single/outward": {"pushes": 4, "falls": 1}}
 
 
 @pytest.mark.parametrize("b, c", [(0, 5), (3, 3), (1, 9), (7, 2), (0, 1)])
@@ -53,15 +113,16 @@ def test_sign_test_is_the_exact_binomial_test(b, c):
 
 def test_run_writes_the_documented_keys(tmp_path, capsys):
     out, md = tmp_path / "ff.json", tmp_path / "ff.md"
-    argv = ["--variants", "t_ss_minus30", "dcm_foothold_k1", "--episodes", "1", "--seconds", "1.2",
+    argv = ["--variants", "t_ss_minus30", "capture_k1_wide", "--episodes", "1", "--seconds", "1.2",
             "--workers", "1", "--json", str(out), "--markdown", str(md)]
     assert fall_factors.main(argv) == 0
     data = json.loads(out.read_text())
-    assert list(data) == ["baseline", "t_ss_minus30", "dcm_foothold_k1"]
+    assert list(data) == ["baseline", "t_ss_minus30", "capture_k1_wide"]
     for r in data.values():
         assert VARIANT_KEYS <= set(r) and r["episodes"] == 1
         assert set(r["paired"]) == {"only_baseline_fell", "only_variant_fell", "both_fell", "p_value"}
         assert r["per_episode"][0]["seed"] == 100 and r["per_episode"][0]["patch"] == "pad"
+        assert isinstance(r["per_episode"][0]["pushes"], list) and isinstance(r["falls_by_push"], dict)
     assert "| t_ss_minus30 |" in md.read_text()
 
 
