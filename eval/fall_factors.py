@@ -60,7 +60,7 @@ class Variant:
     course."""
     dcm_foothold_predict: bool = False
     """Scale the rule's DCM error by ``exp(tau / b)``, ``tau`` the time to the next touchdown: the error
-    it grows to by then if the CoP stays on its reference (capture-point stepping)."""
+    it grows to by then if the VRP stays on its reference (capture-point stepping)."""
 
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
@@ -135,8 +135,9 @@ def dcm_foothold_action(dcm_err: np.ndarray, gain: float, step_range: np.ndarray
                         b: float = 1.0) -> np.ndarray:
     """The rule's (step_x, step_y) action: ``gain (xi - xi_ref)_xy``, times ``exp(tau / b)`` when ``tau``
     (s, the time to the next touchdown; ``b`` the DCM time constant, s) is given, in units of the env's
-    ``step_range`` (m) and clipped to [-1, 1]. ``exp(tau / b)`` is how a DCM error grows while the CoP
-    stays on its reference (``d/dt (xi - xi_ref) = (xi - xi_ref) / b``, paper eq. (1))."""
+    ``step_range`` (m) and clipped to [-1, 1]. ``exp(tau / b)`` is how a DCM error grows while the VRP
+    stays on its reference: paper eq. (3), ``v = xi - b xi_dot``, leaves ``d/dt (xi - xi_ref) = (xi -
+    xi_ref) / b``."""
     scale = gain if tau is None else gain * math.exp(max(tau, 0.0) / b)
     return np.clip(scale * np.asarray(dcm_err[:2], dtype=float) / step_range, -1.0, 1.0)
 

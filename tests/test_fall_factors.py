@@ -62,7 +62,7 @@ def test_every_variant_is_a_valid_change():
 
 
 def test_predicted_foothold_is_the_dcm_error_at_touchdown_under_eq1():
-    """With the CoP on its reference, (1) leaves d/dt e = e / b for the DCM error e = xi - xi_ref: the
+    """With the VRP on its reference, (3) leaves d/dt e = e / b for the DCM error e = xi - xi_ref: the
     predicted rule moves the foothold by K e(t + tau), integrated here numerically."""
     b, tau, gain, err = 0.3, 0.45, 0.8, np.array([0.012, -0.007, 0.3])
     e_td = solve_ivp(lambda t, e: e / b, (0.0, tau), err[:2], rtol=1e-10, atol=1e-12).y[:, -1]
