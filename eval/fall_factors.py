@@ -17,7 +17,9 @@ The JSON is ``{variant: {...}}`` with ``doc``, ``fall_rate``, ``fall_rate_ci95``
 ``baseline`` on the same seeds: ``only_baseline_fell``, ``only_variant_fell``, ``both_fell`` and the
 exact two-sided sign-test ``p_value`` on the discordant seeds), ``falls_by_push`` (``"<support>/<direction>"``
 of each push at its onset, :func:`push_class`: ``{"pushes", "falls"}``, a push counted as a fall when the
-episode falls before the next push) and ``per_episode``. With the default 24 seeds a change from 12 to 8
+episode falls before the next push), ``survivor_tilt_max_deg_median`` (the median over the episodes that did
+not fall of the largest torso tilt, deg, sampled every env step: how close they came to the 45 deg of a
+fall; None if all fell) and ``per_episode``. With the default 24 seeds a change from 12 to 8
 falls is well inside the noise: read ``p_value``, not the difference.
 """
 
@@ -191,6 +193,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     loop = u.loop
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
+    cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
     done = False
     while not done:
         t = loop.t
@@ -204,12 +207,14 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                                                    u.step_range, tau, loop.wbc.b)
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+        cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))
     t_end = loop.t
     x = float(loop.data.subtree_com[loop.pelvis_id][0])
     patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
     env.close()
     return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
             "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch,
+            "tilt_max_deg": math.degrees(math.acos(max(-1.0, cos_tilt))),
             "pushes": push_records(pushes, push_classes, bool(terminated), t_end)}
 
 
@@ -231,6 +236,7 @@ def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds
     for v, eps in by_variant.items():
         fell = [e["fell"] for e in eps]
         falls = sum(fell)
+        survivor_tilt = [e["tilt_max_deg"] for e in eps if not e["fell"]]
         only_b = sum(b and not f for b, f in zip(base_fell, fell))
         only_v = sum(f and not b for b, f in zip(base_fell, fell))
         out[v] = {
@@ -241,6 +247,7 @@ def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds
             "episodes": len(eps),
             "falls_by_patch": dict(Counter(e["patch"] for e in eps if e["fell"])),
             "falls_by_push": push_outcomes(eps),
+            "survivor_tilt_max_deg_median": float(np.median(survivor_tilt)) if survivor_tilt else None,
             "paired": {"only_baseline_fell": only_b, "only_variant_fell": only_v,
                        "both_fell": sum(b and f for b, f in zip(base_fell, fell)),
                        "p_value": sign_test_p(only_b, only_v)},
@@ -269,14 +276,17 @@ def push_outcomes(episodes: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
 def markdown(result: dict[str, Any], meta: str) -> str:
     """The result as a markdown table."""
     lines = [meta, "", "| variant | change | falls | fall rate [95 % CI] | falls on grass / mattress | "
-             "only baseline / only variant fell | sign-test p |", "|---|---|---|---|---|---|---|"]
+             "only baseline / only variant fell | sign-test p | survivors' max tilt, median [deg] |",
+             "|---|---|---|---|---|---|---|---|"]
     for v, r in result.items():
         lo, hi = r["fall_rate_ci95"]
         fp, pr = r["falls_by_patch"], r["paired"]
+        med = r["survivor_tilt_max_deg_median"]
+        tilt = "–" if med is None else f"{med:.0f}"
         lines.append(f"| {v} | {r['doc']} | {r['falls']}/{r['episodes']} | {r['fall_rate']:.2f} "
                      f"[{lo:.2f}, {hi:.2f}] | {fp.get('grass', 0)} / {fp.get('mattress', 0)} | "
                      f"{pr['only_baseline_fell']} / "
-                     f"{pr['only_variant_fell']} | {pr['p_value']:.2g} |")
+                     f"{pr['only_variant_fell']} | {pr['p_value']:.2g} | {tilt} |")
     base = result.get("baseline")
     if base is not None and base["falls_by_push"]:
         lines += ["", "Baseline pushes by support phase and direction at onset (a fall before the next push "

@@ -28,7 +28,7 @@ from toro_gym.sim import Push
 
 VARIANT_KEYS = {
     "doc", "fall_rate", "fall_rate_ci95", "falls", "episodes", "falls_by_patch", "falls_by_push", "paired",
-    "per_episode",
+    "survivor_tilt_max_deg_median", "per_episode",
 }
 
 
@@ -123,6 +123,8 @@ def test_run_writes_the_documented_keys(tmp_path, capsys):
         assert set(r["paired"]) == {"only_baseline_fell", "only_variant_fell", "both_fell", "p_value"}
         assert r["per_episode"][0]["seed"] == 100 and r["per_episode"][0]["patch"] == "pad"
         assert isinstance(r["per_episode"][0]["pushes"], list) and isinstance(r["falls_by_push"], dict)
+        assert 0.0 <= r["per_episode"][0]["tilt_max_deg"] < 45.0  # 1.2 s of walking, no fall
+        assert r["survivor_tilt_max_deg_median"] == r["per_episode"][0]["tilt_max_deg"]
     assert "| t_ss_minus30 |" in md.read_text()
 
 
