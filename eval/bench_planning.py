@@ -28,8 +28,10 @@ def _reference(cfg: GaitConfig) -> WalkingReference:
 def planning_figures(
     n_plan: int = 100, n_sample: int = 20000, n_replan: int = 200, seed: int = 0
 ) -> dict[str, float]:
-    """Medians in microseconds: ``plan_20_steps_us``, ``sample_us``, ``replan_us`` (timing) and
-    ``replan_offset_us`` (timing and a foothold offset of up to 5 cm, as a policy's action sets)."""
+    """Medians in microseconds: ``plan_20_steps_us``, ``sample_us``, ``replan_us`` (timing),
+    ``replan_offset_us`` (timing and a foothold offset of up to 5 cm, as a policy's action sets),
+    ``replan_retime_us`` (timing with ``retime_current`` in single support: the swing in the air
+    re-timed too) and ``sample_retimed_swing_us`` (a sample inside a re-timed swing)."""
     cfg = GaitConfig(n_steps=20)
     _reference(cfg)  # warm-up (imports, caches)
     plan = []
@@ -57,11 +59,24 @@ def planning_figures(
             t0 = time.perf_counter_ns()
             r.replan(t_now, t_ss, t_ds, offset)
             replan[with_offset].append(time.perf_counter_ns() - t0)
+    retime, retimed_sample = [], []
+    for r in [_reference(cfg) for _ in range(n_replan)]:
+        lo, td, _ = r.single_support_intervals()[int(rng.integers(0, cfg.n_steps))]
+        t_now = float(rng.uniform(lo, td - 0.2))
+        t0 = time.perf_counter_ns()
+        r.replan(t_now, float(rng.uniform(0.4, 0.6)), retime_current=True)
+        retime.append(time.perf_counter_ns() - t0)
+        for t in np.linspace(t_now, r.schedule.ends[r.schedule.phase_index(t_now)], 20, endpoint=False).tolist():
+            t0 = time.perf_counter_ns()
+            r.sample(t, out)
+            retimed_sample.append(time.perf_counter_ns() - t0)
     return {
         "plan_20_steps_us": float(np.median(plan)) * 1e-3,
         "sample_us": float(np.median(sample)) * 1e-3,
         "replan_us": float(np.median(replan[False])) * 1e-3,
         "replan_offset_us": float(np.median(replan[True])) * 1e-3,
+        "replan_retime_us": float(np.median(retime)) * 1e-3,
+        "sample_retimed_swing_us": float(np.median(retimed_sample)) * 1e-3,
     }
 
 

@@ -63,10 +63,23 @@ class Variant:
     dcm_foothold_predict: bool = False
     """Scale the rule's DCM error by ``exp(tau / b)``, ``tau`` the time to the next touchdown: the error
     it grows to by then if the VRP stays on its reference (capture-point stepping)."""
+    dcm_timing_scale: float = 0.0
+    """Step sooner while the DCM error is large: the rule's ``t_ss`` action (:func:`dcm_timing_action`)
+    reaches -1 at this horizontal DCM error beyond the dead zone, m; 0 = off. With the env's
+    ``retime_swing`` it cuts the swing in the air short too."""
+    dcm_timing_deadzone: float = 0.0
+    """DCM error below which the timing rule does nothing, m."""
+    tilt_reflex_deg: float = 0.0
+    """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
+    moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
+    below it, the action is zero. 0 = off."""
 
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 """The env's widest foothold ranges on the course (forward; sideways, the soles 2 cm apart)."""
+_QUICK = {"timing_range": 0.5}
+"""Single support down to 0.45 s on the course (0.9 s nominal)."""
+_REFLEX = {**_WIDE, **_QUICK, "retime_swing": True}
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -99,6 +112,22 @@ VARIANTS: dict[str, Variant] = {
                                "0.2 m / 0.06 m", env=_WIDE, dcm_foothold_gain=1.0, dcm_foothold_predict=True),
     "capture_k0.5_wide": Variant("the same with K = 0.5", env=_WIDE, dcm_foothold_gain=0.5,
                                  dcm_foothold_predict=True),
+    "quick_k1_wide": Variant("dcm_foothold_k1_wide, and single support down to 0.45 s with the DCM error "
+                             "(-1 at 3 cm), from the next step on", env={**_WIDE, **_QUICK},
+                             dcm_foothold_gain=1.0, dcm_timing_scale=0.03),
+    "reflex_k1_wide": Variant("quick_k1_wide, and the swing in the air re-timed too (retime_swing)",
+                              env=_REFLEX, dcm_foothold_gain=1.0, dcm_timing_scale=0.03),
+    "reflex_dz4_k1_wide": Variant("reflex_k1_wide with a dead zone: the timing rule acts beyond a 4 cm "
+                                  "DCM error (-1 at 6 cm)", env=_REFLEX, dcm_foothold_gain=1.0,
+                                  dcm_timing_scale=0.02, dcm_timing_deadzone=0.04),
+    "tilt_reflex_10": Variant("beyond 10 deg of torso tilt: the swing in the air cut short (t_ss = -1, "
+                              "retime_swing) and the footholds moved towards the lean; else zero",
+                              env=_REFLEX, tilt_reflex_deg=10.0),
+    "tilt_step_10": Variant("tilt_reflex_10 without re-timing the swing in the air", env={**_WIDE, **_QUICK},
+                            tilt_reflex_deg=10.0),
+    "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
+                                  "(-1 at 3 cm, retime_swing), footholds nominal",
+                                  env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
 }
 """The variants ``--variants`` can name; the default runs all of them."""
 
@@ -142,6 +171,24 @@ def dcm_foothold_action(dcm_err: np.ndarray, gain: float, step_range: np.ndarray
     xi_ref) / b``."""
     scale = gain if tau is None else gain * math.exp(max(tau, 0.0) / b)
     return np.clip(scale * np.asarray(dcm_err[:2], dtype=float) / step_range, -1.0, 1.0)
+
+
+def dcm_timing_action(dcm_err: np.ndarray, scale: float, deadzone: float = 0.0) -> float:
+    """The rule's ``t_ss`` action: ``-clip((|(xi - xi_ref)_xy| - deadzone) / scale, 0, 1)``, in m. A large
+    DCM error asks for the next touchdown sooner, whatever its direction: the foothold rule says where."""
+    excess = math.hypot(float(dcm_err[0]), float(dcm_err[1])) - deadzone
+    return -min(1.0, max(0.0, excess) / scale)
+
+
+def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: float,
+                       step_range: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(t_ss, (step_x, step_y))`` actions of the lean rule from the torso's z axis in the world frame:
+    beyond ``threshold_deg`` of tilt, -1 and the foothold offset ``com_height * z_xy`` (m, where the
+    lean would carry a point at that height) in units of ``step_range`` and clipped; else zeros."""
+    z = np.asarray(torso_z, dtype=float)
+    if z[2] > math.cos(math.radians(threshold_deg)):
+        return 0.0, np.zeros(2)
+    return -1.0, np.clip(com_height * z[:2] / step_range, -1.0, 1.0)
 
 
 def push_class(force_xy: tuple[float, float], contact: tuple[bool, bool]) -> str:
@@ -189,6 +236,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     u.base_config = with_overrides(u.base_config, v.config)
     action = constant_action(v, u.action_names)
     foothold = slice(u.action_names.index("step_x"), u.action_names.index("step_y") + 1)
+    i_tss = u.action_names.index("t_ss")
     _, info = env.reset(seed=task["seed"])
     loop = u.loop
     pushes = loop.cfg.pushes
@@ -205,6 +253,13 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                 tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
             action[foothold] = dcm_foothold_action(info["dcm"] - info["dcm_ref"], v.dcm_foothold_gain,
                                                    u.step_range, tau, loop.wbc.b)
+        if v.dcm_timing_scale:
+            action[i_tss] = dcm_timing_action(info["dcm"] - info["dcm_ref"], v.dcm_timing_scale,
+                                              v.dcm_timing_deadzone)
+        if v.tilt_reflex_deg:
+            action[i_tss], action[foothold] = tilt_reflex_action(loop.data.xmat[loop.torso_id][2::3],
+                                                                 v.tilt_reflex_deg, u.base_config.gait.com_height,
+                                                                 u.step_range)
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))

@@ -192,6 +192,29 @@ def test_action_sets_the_planner_timing_the_mpc_weights_and_the_footholds():
         assert step.pose == nom.pose
 
 
+@pytest.mark.parametrize("retime", [False, True])
+def test_retime_swing_cuts_the_swing_in_the_air_short(retime):
+    """With ``retime_swing`` a shorter t_ss mid-swing brings the touchdown of the swing in the air
+    forward (lift-off + t_ss); without it only the steps that have not started change."""
+    env = make(episode_seconds=4.0, retime_swing=retime)
+    env.reset(seed=0)
+    u = env.unwrapped
+    zero = np.zeros(len(ACTION_NAMES), np.float32)
+    lo, td, k = u.loop.reference.single_support_intervals()[1]
+    while u.loop.t < lo + 0.2:
+        env.step(zero)
+    a = zero.copy()
+    a[0] = -1.0  # t_ss = 0.7 s * 0.7 = 0.49 s
+    _, _, terminated, _, _ = env.step(a)
+    assert not terminated
+    _, td_new, _ = u.loop.reference.single_support_intervals()[1]
+    assert td_new == pytest.approx(lo + 0.49 if retime else td, abs=1e-9)
+    while u.loop.t < td_new + 0.1:  # the foot lands on time
+        _, _, terminated, _, info = env.step(a)
+        assert not terminated
+    assert info["contact_left"] and info["contact_right"]
+
+
 def info_timing(u: WalkEnv) -> tuple[float, float]:
     return u._n_cmd[0] * CONTROL_DT, u._n_cmd[1] * CONTROL_DT
 
@@ -313,6 +336,7 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(render_mode="video"), "render_mode"),
         (dict(width=8), "width"),
         (dict(blas_threads=0), "blas_threads"),
+        (dict(retime_swing="yes"), "retime_swing"),
     ],
 )
 def test_invalid_kwargs_raise_naming_the_argument_and_its_range(kwargs, field):

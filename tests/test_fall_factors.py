@@ -16,6 +16,8 @@ from eval import fall_factors
 from eval.fall_factors import (
     VARIANTS,
     dcm_foothold_action,
+    dcm_timing_action,
+    tilt_reflex_action,
     push_class,
     push_outcomes,
     push_records,
@@ -56,6 +58,8 @@ def test_every_variant_is_a_valid_change():
         assert all(-1.0 <= a <= 1.0 for a in v.action.values()), name
         WalkEnv(terrain="mixed", **v.env)  # the env validates its keyword arguments
         assert v.dcm_foothold_gain > 0 or not v.dcm_foothold_predict, name
+        assert v.dcm_timing_scale >= 0.0 and v.dcm_timing_deadzone >= 0.0, name
+        assert v.tilt_reflex_deg >= 0.0, name
     assert VARIANTS["baseline"] == fall_factors.Variant(VARIANTS["baseline"].doc)
     a = fall_factors.constant_action(VARIANTS["w_cop_x10"], ACTION_NAMES)
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0
@@ -71,6 +75,38 @@ def test_predicted_foothold_is_the_dcm_error_at_touchdown_under_eq1():
                                rtol=1e-7)
     np.testing.assert_allclose(dcm_foothold_action(err, gain, step_range), gain * err[:2] / step_range)
     np.testing.assert_array_equal(dcm_foothold_action(10 * err, gain, step_range, tau, b), [1.0, -1.0])
+
+
+@given(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1), st.floats(0.0, 1.0))
+def test_timing_rule_is_rotation_invariant_and_saturates_at_its_scale(ex, ey, angle):
+    """The rule asks for the same shortening whatever the error's direction: -|e| / scale, down to -1."""
+    scale = 0.03
+    c, s = np.cos(2 * np.pi * angle), np.sin(2 * np.pi * angle)
+    a = dcm_timing_action(np.array([ex, ey, 0.5]), scale)
+    assert a == pytest.approx(dcm_timing_action(np.array([c * ex - s * ey, s * ex + c * ey, -0.5]), scale))
+    assert a == pytest.approx(max(-1.0, -np.hypot(ex, ey) / scale))
+    assert -1.0 <= a <= 0.0
+    # with a dead zone: nothing inside it, then the same slope
+    dz = 0.02
+    assert dcm_timing_action(np.array([ex, ey, 0.0]), scale, dz) == pytest.approx(
+        -min(1.0, max(0.0, np.hypot(ex, ey) - dz) / scale))
+
+
+@given(st.floats(0.0, 40.0), st.floats(0.0, 1.0))
+def test_tilt_reflex_steps_towards_the_lean_beyond_its_threshold(tilt_deg, heading):
+    """The torso z axis leaning by ``tilt`` towards ``heading``: zero below 10 deg; beyond, t_ss = -1 and
+    the foothold offset is com_height sin(tilt) along the lean (clipped to the ranges)."""
+    th, ps = np.radians(tilt_deg), 2 * np.pi * heading
+    z = np.array([np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps), np.cos(th)])
+    step_range = np.array([0.2, 0.06])
+    t_ss, foothold = tilt_reflex_action(z, 10.0, 0.9, step_range)
+    if tilt_deg < 9.999:
+        assert t_ss == 0.0 and np.all(foothold == 0.0)
+    elif tilt_deg > 10.001:
+        assert t_ss == -1.0
+        np.testing.assert_allclose(foothold * step_range,
+                                   np.clip(0.9 * np.sin(th) * np.array([np.cos(ps), np.sin(ps)]),
+                                           -step_range, step_range), atol=1e-12)
 
 
 _SUPPORTS = st.sampled_from([(True, False), (False, True), (True, True)])

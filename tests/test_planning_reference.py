@@ -477,6 +477,94 @@ def test_step_offset_moves_the_footholds_not_yet_landed_and_their_vrp() -> None:
     check_feet_c2(ref)
 
 
+def _swing_path(ref: WalkingReference, k: int, n: int = 4001) -> np.ndarray:
+    """Swing ``k``'s sole-centre positions (n, 3), densely over its flight."""
+    lo, td, _ = ref.single_support_intervals()[k]
+    foot = ref.footsteps[k].foot
+    return ref.sample_many(np.linspace(lo, td, n))["foot_pos"][:, foot]
+
+
+@SETTINGS
+@given(
+    references(min_steps=2),
+    st.lists(st.tuples(st.floats(0.0, 1.0), st.floats(0.2, 1.5), st.floats(-0.05, 0.05)),
+             min_size=1, max_size=4),
+)
+def test_retiming_the_swing_in_the_air_keeps_its_path_and_stays_c2(ref: WalkingReference, replans) -> None:
+    """``retime_current``: the swing in the air lands at lift-off + t_ss (no sooner than RETARGET_MIN
+    from now; one landing within RETARGET_MIN keeps its touchdown), C^2 at t_now and everywhere, at
+    rest on its footstep, along the same path (same apex) as the swing it replaces."""
+    lo0, td0, _ = ref.single_support_intervals()[0]
+    t_prev = lo0 - 1e-3
+    for frac, t_ss, dy in sorted(replans):
+        swings = ref.single_support_intervals()
+        k = min(len(swings) - 1, int(frac * len(swings)))
+        lo, td, _ = swings[k]
+        t_now = lo + frac * (td - lo)
+        if t_now <= t_prev:
+            continue
+        t_ss = max(t_ss, 0.1)
+        offset = (0.0, dy) if dy > 0 else None  # a foothold retarget in the same replan, half the time
+        path = _swing_path(ref, k)
+        before = ref.sample(t_now).copy()
+        ref.replan(t_now, t_ss=t_ss, step_offset=offset, retime_current=True)
+        jumps = state_jumps(before, ref.sample(t_now))
+        for name, v in jumps.items():
+            assert v < 1e-9, (name, v, t_now)
+        lo_new, td_new, _ = ref.single_support_intervals()[k]
+        assert lo_new == lo
+        if td - t_now < RETARGET_MIN:
+            assert td_new == pytest.approx(td)
+        elif td_new != pytest.approx(td):  # re-timed (a large slow-down may be refused)
+            assert td_new == pytest.approx(max(lo + t_ss, t_now + RETARGET_MIN))
+            if offset is None:  # same path: every new position on the old curve, the same apex
+                new = _swing_path(ref, k)
+                dist = np.sqrt(((new[:, None, :] - path[None, ::8, :]) ** 2).sum(axis=2)).min(axis=1)
+                step = np.sqrt((np.diff(path[::8], axis=0) ** 2).sum(axis=1)).max()
+                assert dist.max() <= step + 1e-9
+                assert new[:, 2].max() == pytest.approx(path[:, 2].max(), abs=1e-6)
+        t_prev = t_now
+    # every swing still lands at rest on its footstep, the feet and the CoM C^2 everywhere
+    for lo, td, k in ref.single_support_intervals():
+        foot = ref.footsteps[k].foot
+        s = ref.sample(td)
+        np.testing.assert_allclose(s.foot_pos[foot], ref.footsteps[k].pose.pos, atol=1e-12)
+        for name in ("foot_vel", "foot_acc", "foot_angvel", "foot_angacc"):
+            np.testing.assert_allclose(getattr(s, name)[foot], 0.0, atol=1e-9)
+    check_feet_c2(ref)
+    assert_c2(grid(ref), ref)
+
+
+def test_retiming_cuts_the_single_support_short_and_moves_the_vrp_to_the_next_foot_sooner() -> None:
+    cfg = GaitConfig(n_steps=6, t_ss=0.9, t_ds=0.3)
+    ref = WalkingReference.from_gait(cfg, FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    lo, td, k = ref.single_support_intervals()[2]
+    t_now = lo + 0.2
+    assert not ref.replan(t_now, t_ss=0.9, retime_current=True)  # same timing: nothing to do
+    assert ref.replan(t_now, t_ss=0.5, retime_current=True)
+    assert ref.t_ss == (0.9, 0.9, 0.5, 0.5, 0.5, 0.5)
+    _, td_new, _ = ref.single_support_intervals()[2]
+    assert td_new == pytest.approx(lo + 0.5)
+    # the next single support, on the landed foot, starts 0.4 s sooner; once the replan's blend is
+    # over (2 tau_r after t_now) the VRP is over that foot
+    landed = ref.footsteps[k].pose.pos
+    t_next = ref.single_support_intervals()[3][0]
+    assert t_next == pytest.approx(td - 0.4 + cfg.t_ds)
+    assert t_next + 0.2 > t_now + 2 * ref.replan_blend
+    v = ref.sample(t_next + 0.2).vrp
+    np.testing.assert_allclose(v[:2], landed[:2], atol=1e-9)
+    # cut shorter than possible: it lands RETARGET_MIN from now, and the next replan leaves it there
+    lo3, td3, _ = ref.single_support_intervals()[3]
+    t3 = lo3 + 0.3
+    assert ref.replan(t3, t_ss=0.2, retime_current=True)
+    assert ref.single_support_intervals()[3][1] == pytest.approx(t3 + RETARGET_MIN)
+    assert not ref.replan(t3 + 0.02, t_ss=0.2, retime_current=True)
+    # without retime_current the swing in the air keeps its touchdown
+    lo4, td4, _ = ref.single_support_intervals()[4]
+    assert ref.replan(lo4 + 0.1, t_ss=0.4)
+    assert ref.single_support_intervals()[4][1] == pytest.approx(td4)
+
+
 @pytest.mark.parametrize("offset", [(0.1,), (0.0, math.nan), "ab"])
 def test_replan_rejects_a_bad_step_offset_naming_the_field(offset) -> None:
     ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])

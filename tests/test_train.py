@@ -24,6 +24,7 @@ import pytest
 import yaml
 
 from toro_gym.envs.vector import make_kwargs
+from toro_gym.envs.walk import WalkEnv
 
 ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
 
@@ -198,6 +199,18 @@ def test_statistics_are_found_beside_every_kind_of_model_file(tmp_path):
         assert ppo.find_vecnormalize(model) is None
         stats.write_bytes(b"")
         assert ppo.find_vecnormalize(model) == stats
+
+
+def test_an_evaluation_reuses_the_env_kwargs_that_define_the_action(tmp_path):
+    """What an action means (its ranges, whether t_ss re-times the swing in the air) travels with the
+    model; the reward weights and the challenge, which an evaluation may change, do not."""
+    kw = {"timing_range": 0.5, "step_range_x": 0.2, "step_range_y": 0.06, "retime_swing": True,
+          "w_dcm": 1.0, "challenge": {"push_force": 10.0}}
+    cfg = ppo.TrainConfig(env_kwargs=kw, out=tmp_path)
+    (tmp_path / ppo.CONFIG_FILE).write_text(json.dumps(cfg.to_json()))
+    assert ppo.policy_env_kwargs(tmp_path / "model.zip") == {
+        "timing_range": 0.5, "step_range_x": 0.2, "step_range_y": 0.06, "retime_swing": True}
+    WalkEnv(terrain="mixed", **ppo.policy_env_kwargs(tmp_path / "model.zip"))  # all valid WalkEnv kwargs
 
 
 # ---------------------------------------------------------------------------- training runs

@@ -207,7 +207,10 @@ class WalkEnv(gym.Env):
     | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
-    current phase keeps its timing). The foothold offset (rounded to 1 mm, in each step's heading
+    current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
+    to the single support in progress: its swing is re-timed from its current state to land at
+    lift-off + t_ss, but no sooner than 0.15 s from now (a step cut short lands then; a swing within
+    0.15 s of its touchdown keeps it): an early (or late) touchdown as a reflex. The foothold offset (rounded to 1 mm, in each step's heading
     frame, from the nominal footstep) applies to every step that has not landed, with the VRP over
     it (``WalkingReference.replan``; a swing in the air is retargeted while its horizontal motion
     has 0.15 s left); a landed step keeps its foothold, so holding an offset shifts the rest of the
@@ -279,6 +282,7 @@ class WalkEnv(gym.Env):
     | weight_decades  | 1.0     | [0, 3]                        | decades of the weight multipliers        |
     | step_range_x    | 0.1     | [0, 0.2] m                    | range of the forward foothold offset     |
     | step_range_y    | 0.05    | [0, w - 0.14] m, w: step width | lateral offset range (soles 2 cm apart) |
+    | retime_swing    | False   | bool                          | t_ss also re-times the swing in the air  |
     | challenge       | False   | bool, dict, ChallengeConfig   | True in WalkMixed-v0; see ChallengeConfig |
     | w_alive         | 1.0     | [0, 1e3]                      | reward weights, per second               |
     | w_progress      | 1.0     | [0, 1e3]                      |                                          |
@@ -310,6 +314,7 @@ class WalkEnv(gym.Env):
         weight_decades: float = 1.0,
         step_range_x: float = 0.1,
         step_range_y: float = 0.05,
+        retime_swing: bool = False,
         challenge: bool | dict | ChallengeConfig | None = False,
         w_alive: float = 1.0,
         w_progress: float = 1.0,
@@ -335,6 +340,7 @@ class WalkEnv(gym.Env):
                         ("w_torque_jump", w_torque_jump), ("w_energy", w_energy)):
             check_range(o, name, w, 0.0, 1e3)
         check_choice(o, "record", record, (False, True))
+        check_choice(o, "retime_swing", retime_swing, (False, True))
         check_choice(o, "timing_info", timing_info, (False, True))
         if blas_threads is not None:
             if not isinstance(blas_threads, (int, np.integer)) or isinstance(blas_threads, bool):
@@ -366,6 +372,7 @@ class WalkEnv(gym.Env):
         self.timing_range = float(timing_range)
         self.weight_decades = float(weight_decades)
         self.step_range = np.array([step_range_x, step_range_y], dtype=float)
+        self.retime_swing = retime_swing
         self.reward_weights = dict(alive=w_alive, progress=w_progress, dcm=w_dcm, torque_jump=w_torque_jump,
                                    energy=w_energy)
         self.record = record
@@ -524,7 +531,8 @@ class WalkEnv(gym.Env):
         n_cmd = np.rint(self._t_nominal * (1.0 + self.timing_range * a[0:2]) / CONTROL_DT).astype(int)
         offset = np.round(self.step_range * a[7:9], 3)
         if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
-            loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset)
+            loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
+                                  retime_current=self.retime_swing)
             self._n_cmd = n_cmd
             self._offset_cmd = offset
         self._mult[:] = 10.0 ** (self.weight_decades * a[2:7])

@@ -70,7 +70,7 @@ from toro_gym.planning.footsteps import (
     GaitConfig,
     check_timing,
 )
-from toro_gym.planning.swing import SwingTrajectory, world_rates
+from toro_gym.planning.swing import SwingTrajectory, quintic_coefficients, world_rates
 
 FINAL_SHIFT = 0.5
 """Fraction of t_final over which the VRP moves from the last stance foot to the final midpoint."""
@@ -83,7 +83,9 @@ RETARGET_MIN = 0.15
 _MIN_JERK = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
 """r(s) = 10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] at rest (velocity, acceleration) at both ends."""
 
-_STAT, _SWING = 0, 1
+_STAT, _SWING, _WARPED = 0, 1, 2
+_MONOTONE_S = np.linspace(0.0, 1.0, 65)
+"""Where a swing's new clock is checked to run forward (:meth:`WalkingReference._retime`)."""
 
 
 def swing_between(cfg: GaitConfig, start: FootPose, target: FootPose) -> SwingTrajectory:
@@ -215,13 +217,19 @@ class WalkingReference:
         self._floors: list[list[float] | None] = [None, None]  # per foot: [z, t_from, t_cut, t_until]
         self._retargets: dict[int, tuple[list[float], list[tuple[float, np.ndarray]]]] = {}
         """Step k -> its swing's horizontal corrections: start times t_j and (T_j, coefficients (6, 2)
-        in s = (t - t_j) / T_j); each segment is the total correction from t_j on."""
+        in s = (t - t_j) / T_j); each segment is the total correction from t_j on. Times are the
+        swing's own clock (:attr:`_clocks`)."""
+        self._clocks: dict[int, tuple[list[float], list[tuple[float, np.ndarray]], float]] = {}
+        """Step k -> its re-timed swing's clock u(t) (:meth:`_retime`): start times t_j, (T_j, coefficients
+        (6,) of u in s = (t - t_j) / T_j), and the swing's duration in its own clock. u = t before the
+        first t_j; the swing's pieces and corrections are functions of u."""
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
         """Incremented whenever the reference changes (:meth:`replan`, :meth:`relocate_stance_foot`,
         :meth:`land_early`): samples taken at an older revision are stale."""
         # sampling scratch
+        self._clock_out = np.zeros(3)
         self._basis = np.zeros((3, 6))
         self._tmp = np.zeros((3, 6))
         self._fix = np.zeros((3, 2))
@@ -304,12 +312,21 @@ class WalkingReference:
         for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
             entries.append((_STAT, blocks[n], t_td, lo))
             sw = self._swings[k]
-            T = td - lo
+            clock = self._clocks.get(k)
+            T = td - lo if clock is None else clock[2]
             t_p = lo
+            p_starts: list[float] = []
+            pieces: list[tuple] = []
             for piece, w in zip(sw.pieces, sw.fractions):
-                starts.append(t_p)
-                entries.append((_SWING, piece, t_p, w * T, sw.planar_rotation, k))
+                p_starts.append(t_p)
+                pieces.append((_SWING, piece, t_p, w * T, sw.planar_rotation, k))
                 t_p += w * T
+            if clock is None:
+                starts += p_starts
+                entries += pieces
+            else:  # one entry: the pieces are found by the swing's clock, not by t
+                starts.append(lo)
+                entries.append((_WARPED, p_starts, pieces, k))
             starts.append(td)
             t_td = td
         entries.append((_STAT, blocks[-1], t_td, math.inf))
@@ -367,9 +384,16 @@ class WalkingReference:
         t_ss: float | None = None,
         t_ds: float | None = None,
         step_offset: Sequence[float] | None = None,
+        retime_current: bool = False,
     ) -> bool:
         """Set the single-/double-support time of every phase that starts after ``t_now``, and the
         offset of every step that has not landed.
+
+        ``retime_current`` applies ``t_ss`` to the single support in progress too: its touchdown
+        moves to lift-off + ``t_ss``, but not closer than ``RETARGET_MIN`` to ``t_now``, and its swing
+        is re-timed from its current state (:meth:`_retime`: the same path, C^2 at ``t_now``). A
+        swing that lands within ``RETARGET_MIN`` keeps its touchdown, and so does one that could only
+        slow down that much by stopping (the new clock must run forward).
 
         ``step_offset`` = (forward, left), m, in each step's heading frame (its yaw), from the
         nominal footstep (``nominal_plan``): the footholds, the stances on them, their swings and
@@ -408,6 +432,13 @@ class WalkingReference:
                 ss[k] = new_ss_val
             if new_ds_val is not None and k < self._n - 1 and sched.starts[2 + 2 * k] > t_now:
                 ds[k] = new_ds_val
+        if retime_current and new_ss_val is not None:
+            for k in range(self._n):
+                lo, td = sched.starts[1 + 2 * k], sched.ends[1 + 2 * k]
+                if lo <= t_now < td and td - t_now >= RETARGET_MIN:
+                    td_new = max(lo + new_ss_val, t_now + RETARGET_MIN)
+                    if abs(td_new - td) > 1e-9 and self._retime(k, t_now, lo, td, td_new):
+                        ss[k] = td_new - lo
         moved = not np.array_equal(offset, self.step_offset)
         if ss == self._ss and ds == self._ds and not moved:
             return False
@@ -470,10 +501,14 @@ class WalkingReference:
         added to the swing, so the foot stays C^2 and still comes down vertically, at rest. Returns
         False (and changes nothing) if that leaves less than ``RETARGET_MIN``."""
         cfg = self.config
-        t_end = lo + cfg.swing_horizontal_end * (td - lo)
-        t_j = max(t_now, lo + cfg.swing_horizontal_start * (td - lo))
+        u_now, rate, T = t_now, 1.0, td - lo
+        if k in self._clocks:  # a re-timed swing: the correction lives in its own clock
+            u_now, rate, _ = self._clock(k, t_now)
+            T = self._clocks[k][2]
+        t_end = lo + cfg.swing_horizontal_end * T
+        t_j = max(u_now, lo + cfg.swing_horizontal_start * T)
         T_j = t_end - t_j
-        if T_j < RETARGET_MIN:
+        if T_j < RETARGET_MIN * rate:
             return False
         coef = np.outer(_MIN_JERK, delta)
         starts, segments = self._retargets.setdefault(k, ([], []))
@@ -487,6 +522,41 @@ class WalkingReference:
         starts.append(t_j)
         segments.append((T_j, coef))
         return True
+
+    def _retime(self, k: int, t_now: float, lo: float, td: float, td_new: float) -> bool:
+        """Land swing ``k`` (in the air, lift-off ``lo``, touchdown ``td``) at ``td_new`` instead: from
+        ``t_now`` the swing's clock ``u`` (the time its pieces are functions of) follows a quintic in t
+        from its current value, rate and acceleration to the swing's end at ``td_new``, reached at the
+        mean rate with zero acceleration. So the foot keeps its path and stays C^2 (``p(u(t))``), and
+        still lands at rest, as the pieces end at rest in ``u``. Returns False (and changes nothing)
+        if the clock would not run forward all the way (a large slow-down)."""
+        clock = self._clocks.get(k)
+        if clock is None:
+            u0, u1, u2, T = t_now, 1.0, 0.0, td - lo
+        else:
+            (u0, u1, u2), T = self._clock(k, t_now), clock[2]
+        T_j = td_new - t_now
+        u_end = lo + T
+        coef = quintic_coefficients(u0, u1 * T_j, u2 * T_j**2, u_end, u_end - u0, 0.0, 1.0)
+        rate = np.polyval(np.arange(5, 0, -1) * coef[:0:-1], _MONOTONE_S)
+        if not np.all(rate > 0.0):
+            return False
+        starts, segments, _ = self._clocks.setdefault(k, ([], [], T))
+        starts.append(t_now)
+        segments.append((T_j, coef))
+        return True
+
+    def _clock(self, k: int, t: float) -> tuple[float, float, float]:
+        """The clock of re-timed swing ``k`` at ``t``: ``(u, du/dt, d^2u/dt^2)``."""
+        starts, segments, _ = self._clocks[k]
+        if t < starts[0]:
+            return t, 1.0, 0.0
+        i = bisect_right(starts, t) - 1
+        T_j, coef = segments[i]
+        s = (t - starts[i]) / T_j
+        np.dot(self._quintic_basis(1.0 if s > 1.0 else s, T_j), coef, out=self._clock_out)
+        u, du, ddu = self._clock_out.tolist()
+        return u, du, ddu
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
         """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
@@ -577,7 +647,11 @@ class WalkingReference:
             else:
                 out.contact[foot] = False
                 out.contact_weight[foot] = 0.0
-                self._swing_into(e, tc, feet, foot)
+                if e[0] == _SWING:
+                    self._swing_into(e, tc, feet, foot)
+                else:
+                    u, du, ddu = self._clock(e[3], tc)
+                    self._swing_into(e[2][max(0, bisect_right(e[1], u) - 1)], u, feet, foot, du, ddu)
             fl = self._floors[foot]
             if fl is not None and fl[1] <= tc < fl[3] and feet[0, foot, 2] < fl[0]:
                 feet[0, foot, 2] = fl[0]
@@ -598,9 +672,13 @@ class WalkingReference:
         B[2] = (0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
         return B
 
-    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int) -> None:
+    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int, du: float = 1.0,
+                    ddu: float = 0.0) -> None:
+        """Swing piece ``e`` at ``t`` in the swing's clock; ``du``, ``ddu``: that clock's rate and
+        acceleration (chain rule; 1 and 0 for a swing that was not re-timed)."""
         _, A, t0, T, planar, k = e
-        B = self._quintic_basis((t - t0) / T, T)
+        s = (t - t0) / T
+        B = self._quintic_basis(1.0 if s > 1.0 else s, T)
         tmp = self._tmp
         np.dot(B, A, out=tmp)
         fixes = self._retargets.get(k)
@@ -610,6 +688,10 @@ class WalkingReference:
             s = (t - fixes[0][i]) / T_j
             np.dot(self._quintic_basis(1.0 if s > 1.0 else s, T_j), coef, out=self._fix)
             tmp[:, 0:2] += self._fix
+        if du != 1.0 or ddu != 0.0:
+            tmp[2] *= du * du
+            tmp[2] += ddu * tmp[1]
+            tmp[1] *= du
         feet[0:3, foot, :] = tmp[:, 0:3]
         feet[3, foot, :] = tmp[0, 3:6]
         if planar:
