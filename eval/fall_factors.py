@@ -10,7 +10,10 @@ every reset), a constant action, or a hand-written feedback rule on the foothold
 two questions a residual policy depends on: which disturbance causes the falls, and whether any
 handle the policy has (or a controller gain it lacks) moves the fall rate at all. The stepping
 variants widen the env's foothold ranges (``env``) and move the footholds by the DCM error, optionally
-predicted to the next touchdown (capture-point stepping, ``dcm_foothold_predict``).
+predicted to the next touchdown (capture-point stepping, ``dcm_foothold_predict``). The timing
+variants shorten the single support with the DCM error (``dcm_timing_scale``, optionally only its part
+towards the swing foot, ``inward_timing``) or beyond a torso tilt (``tilt_reflex_deg``), from the next
+step on or, with the env's ``retime_swing``, for the swing in the air too (the early-touchdown reflex).
 
 The JSON is ``{variant: {...}}`` with ``doc``, ``fall_rate``, ``fall_rate_ci95`` (Wilson), ``falls``,
 ``episodes``, ``falls_by_patch`` (the mixed-course patch under the CoM at the fall), ``paired`` (against
@@ -69,6 +72,10 @@ class Variant:
     ``retime_swing`` it cuts the swing in the air short too."""
     dcm_timing_deadzone: float = 0.0
     """DCM error below which the timing rule does nothing, m."""
+    inward_timing: bool = False
+    """The timing rule reads only the DCM error's sideways part towards the swing foot
+    (:func:`inward_error`), and only in single support: the one error that putting the swing foot
+    down sooner can catch."""
     tilt_reflex_deg: float = 0.0
     """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
@@ -125,6 +132,13 @@ VARIANTS: dict[str, Variant] = {
                               env=_REFLEX, tilt_reflex_deg=10.0),
     "tilt_step_10": Variant("tilt_reflex_10 without re-timing the swing in the air", env={**_WIDE, **_QUICK},
                             tilt_reflex_deg=10.0),
+    "inward_reflex_k1_wide": Variant("dcm_foothold_k1_wide, and in single support the swing in the air cut "
+                                     "short by the DCM error towards the swing foot beyond 2 cm (-1 at 4 cm, "
+                                     "retime_swing)", env=_REFLEX, dcm_foothold_gain=1.0,
+                                     dcm_timing_scale=0.02, dcm_timing_deadzone=0.02, inward_timing=True),
+    "inward_quick_k1_wide": Variant("inward_reflex_k1_wide without re-timing the swing in the air (the next "
+                                    "steps only)", env={**_WIDE, **_QUICK}, dcm_foothold_gain=1.0,
+                                    dcm_timing_scale=0.02, dcm_timing_deadzone=0.02, inward_timing=True),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
                                   "(-1 at 3 cm, retime_swing), footholds nominal",
                                   env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
@@ -178,6 +192,15 @@ def dcm_timing_action(dcm_err: np.ndarray, scale: float, deadzone: float = 0.0) 
     DCM error asks for the next touchdown sooner, whatever its direction: the foothold rule says where."""
     excess = math.hypot(float(dcm_err[0]), float(dcm_err[1])) - deadzone
     return -min(1.0, max(0.0, excess) / scale)
+
+
+def inward_error(dcm_err: np.ndarray, contact: tuple[bool, bool]) -> float:
+    """The DCM error's sideways part towards the swing foot's side, m (world y; the course runs along
+    +x), in single support (``contact`` = planned (left, right)); 0 in double support."""
+    left, right = contact
+    if left == right:
+        return 0.0
+    return float(dcm_err[1]) if right else -float(dcm_err[1])
 
 
 def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: float,
@@ -254,8 +277,10 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             action[foothold] = dcm_foothold_action(info["dcm"] - info["dcm_ref"], v.dcm_foothold_gain,
                                                    u.step_range, tau, loop.wbc.b)
         if v.dcm_timing_scale:
-            action[i_tss] = dcm_timing_action(info["dcm"] - info["dcm_ref"], v.dcm_timing_scale,
-                                              v.dcm_timing_deadzone)
+            err = info["dcm"] - info["dcm_ref"]
+            if v.inward_timing:
+                err = np.array([inward_error(err, tuple(loop.sample.contact)), 0.0])
+            action[i_tss] = dcm_timing_action(err, v.dcm_timing_scale, v.dcm_timing_deadzone)
         if v.tilt_reflex_deg:
             action[i_tss], action[foothold] = tilt_reflex_action(loop.data.xmat[loop.torso_id][2::3],
                                                                  v.tilt_reflex_deg, u.base_config.gait.com_height,

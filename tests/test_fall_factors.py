@@ -17,6 +17,7 @@ from eval.fall_factors import (
     VARIANTS,
     dcm_foothold_action,
     dcm_timing_action,
+    inward_error,
     tilt_reflex_action,
     push_class,
     push_outcomes,
@@ -90,6 +91,14 @@ def test_timing_rule_is_rotation_invariant_and_saturates_at_its_scale(ex, ey, an
     dz = 0.02
     assert dcm_timing_action(np.array([ex, ey, 0.0]), scale, dz) == pytest.approx(
         -min(1.0, max(0.0, np.hypot(ex, ey) - dz) / scale))
+
+
+def test_inward_error_points_towards_the_swing_foot():
+    err = np.array([0.03, 0.02, 0.0])
+    assert inward_error(err, (False, True)) == 0.02  # left foot swinging, error to the left (+y)
+    assert inward_error(err, (True, False)) == -0.02  # right foot swinging: the same error is outward
+    assert inward_error(err, (True, True)) == 0.0 and inward_error(-err, (True, True)) == 0.0
+    assert inward_error(np.array([0.0, -0.02, 0.0]), (True, False)) == 0.02  # mirror image
 
 
 @given(st.floats(0.0, 40.0), st.floats(0.0, 1.0))

@@ -1,0 +1,97 @@
+"""What cutting the swing in the air short costs on undisturbed ground (``WalkEnv(retime_swing=True)``).
+
+    python -m eval.retime_cost [--terrains flat grass] [--step 3] [--json OUT]
+
+One episode per case, no challenge: the zero action until a point ``at`` (fraction) of step ``step``'s
+swing, then the ``t_ss`` action ``a`` until that swing lands, then zero again. With ``retime_swing`` the
+swing keeps its path and lands at lift-off + t_ss (no sooner than 0.15 s from then), so a large cut runs
+the rest of the path fast: the swing reference's accelerations grow with the square of the clock's rate.
+The JSON is ``{terrain: [case, ...]}``, each case with ``at``, ``t_ss_action``, ``touchdown_s``
+(planned, then actual), ``foot_acc_max`` (the swing foot's reference acceleration, largest component
+until touchdown, m/s^2) and, from lift-off to 1.5 s after the planned touchdown, ``tilt_max_deg`` (torso)
+and ``dcm_err_max_cm`` (horizontal), and ``fell``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval._io import emit_json
+from toro_gym.terrain import TERRAINS
+
+CASES: tuple[tuple[float, float], ...] = ((0.3, 0.0), (0.3, -0.33), (0.3, -0.66), (0.3, -1.0), (0.5, -1.0),
+                                          (0.6, -1.0))
+"""(fraction of the swing, t_ss action) of each case; the first is the unchanged swing."""
+TIMING_RANGE = 0.5
+"""The env's timing_range: t_ss action -1 asks for half the nominal single support."""
+
+
+def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int = 0) -> dict[str, Any]:
+    """One episode (see the module docstring)."""
+    import gymnasium as gym
+
+    import toro_gym  # noqa: F401  (registers the ids)
+
+    env = gym.make("toro_gym/Walk-v0", terrain=terrain, episode_seconds=9.0, retime_swing=True,
+                   timing_range=TIMING_RANGE)
+    u = env.unwrapped
+    env.reset(seed=seed)
+    loop = u.loop
+    swings = loop.reference.single_support_intervals()
+    if not 0 <= step < len(swings):
+        raise ValueError(f"retime_cost: step = {step}: must be in [0, {len(swings) - 1}] on {terrain}")
+    lo, td0, k = swings[step]
+    foot = loop.reference.footsteps[k].foot
+    t_on = lo + at * (td0 - lo)
+    a = np.zeros(len(u.action_names))
+    i_tss = u.action_names.index("t_ss")
+    tilt = err = acc = 0.0
+    td = td0
+    done = terminated = False
+    while not done:
+        td = loop.reference.single_support_intervals()[step][1]
+        a[i_tss] = action if t_on <= loop.t < td else 0.0
+        _, _, terminated, truncated, info = env.step(a)
+        done = terminated or truncated
+        if lo < loop.t < td0 + 1.5:
+            tilt = max(tilt, math.degrees(math.acos(min(1.0, float(loop.data.xmat[loop.torso_id][8])))))
+            err = max(err, float(np.hypot(*(info["dcm"] - info["dcm_ref"])[:2])))
+            if loop.t < td:
+                acc = max(acc, float(np.abs(loop.sample.foot_acc[foot]).max()))
+    env.close()
+    return {"at": at, "t_ss_action": action, "touchdown_s": [td0, td], "foot_acc_max": acc,
+            "tilt_max_deg": tilt, "dcm_err_max_cm": 100.0 * err, "fell": bool(terminated)}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval.retime_cost", description=__doc__.splitlines()[0])
+    p.add_argument("--terrains", nargs="+", default=["flat", "grass"], metavar="NAME",
+                   help=f"terrains; valid: {', '.join(TERRAINS)}")
+    p.add_argument("--step", type=int, default=3, help="which step's swing is cut (0-based)")
+    p.add_argument("--json", type=Path, default=None, help="write the JSON here too")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    bad = sorted(set(args.terrains) - set(TERRAINS))
+    if bad:
+        print(f"error: retime_cost: unknown terrain(s) {bad}; valid: {list(TERRAINS)}", file=sys.stderr)
+        return 2
+    try:
+        result = {t: [retime_case(t, at, a, args.step) for at, a in CASES] for t in args.terrains}
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    emit_json(result, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
