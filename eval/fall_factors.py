@@ -76,6 +76,10 @@ class Variant:
     """The timing rule reads only the DCM error's sideways part towards the swing foot
     (:func:`inward_error`), and only in single support: the one error that putting the swing foot
     down sooner can catch."""
+    cut_swing_error: float = 0.0
+    """Put the swing foot down within ``CUT_LANDING_S`` (``WalkingReference.cut_swing``, the short way
+    down) once the DCM error towards it (:func:`inward_error`) exceeds this, m, at most once per swing
+    (:func:`cut_swing_target`); 0 = off. A call on the planner, not an action of the env."""
     tilt_reflex_deg: float = 0.0
     """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
@@ -87,6 +91,8 @@ _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 _QUICK = {"timing_range": 0.5}
 """Single support down to 0.45 s on the course (0.9 s nominal)."""
 _REFLEX = {**_WIDE, **_QUICK, "retime_swing": True}
+CUT_LANDING_S = 0.25
+"""How soon a cut swing lands, s (``cut_swing_error``)."""
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -139,6 +145,10 @@ VARIANTS: dict[str, Variant] = {
     "inward_quick_k1_wide": Variant("inward_reflex_k1_wide without re-timing the swing in the air (the next "
                                     "steps only)", env={**_WIDE, **_QUICK}, dcm_foothold_gain=1.0,
                                     dcm_timing_scale=0.02, dcm_timing_deadzone=0.02, inward_timing=True),
+    "cut_inward": Variant("the swing foot put down the short way within 0.25 s once the DCM error "
+                          "towards it exceeds 2 cm, at its x and planned y plus the error", cut_swing_error=0.02),
+    "cut_inward_k1_wide": Variant("cut_inward with the DCM foothold rule (K = 1, ranges 0.2 m / 0.06 m)",
+                                  env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.02),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
                                   "(-1 at 3 cm, retime_swing), footholds nominal",
                                   env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
@@ -203,6 +213,12 @@ def inward_error(dcm_err: np.ndarray, contact: tuple[bool, bool]) -> float:
     return float(dcm_err[1]) if right else -float(dcm_err[1])
 
 
+def cut_swing_target(foot_xy: np.ndarray, planned_xy: np.ndarray, dcm_err: np.ndarray) -> np.ndarray:
+    """Where a cut swing lands (world xy, m): the foot's current x and its planned y, both moved by the
+    DCM error (the foothold rule with K = 1)."""
+    return np.array([foot_xy[0], planned_xy[1]], dtype=float) + np.asarray(dcm_err[:2], dtype=float)
+
+
 def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: float,
                        step_range: np.ndarray) -> tuple[float, np.ndarray]:
     """``(t_ss, (step_x, step_y))`` actions of the lean rule from the torso's z axis in the world frame:
@@ -265,6 +281,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
     cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
+    cut: set[int] = set()  # steps whose swing was cut short
     done = False
     while not done:
         t = loop.t
@@ -281,6 +298,15 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             if v.inward_timing:
                 err = np.array([inward_error(err, tuple(loop.sample.contact)), 0.0])
             action[i_tss] = dcm_timing_action(err, v.dcm_timing_scale, v.dcm_timing_deadzone)
+        if v.cut_swing_error:
+            err = info["dcm"] - info["dcm_ref"]
+            ref = loop.reference
+            k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S), None)
+            if k is not None and k not in cut and inward_error(err, tuple(loop.sample.contact)) > v.cut_swing_error:
+                step = ref.footsteps[k]
+                target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
+                if ref.cut_swing(t, t + CUT_LANDING_S, target):
+                    cut.add(k)
         if v.tilt_reflex_deg:
             action[i_tss], action[foothold] = tilt_reflex_action(loop.data.xmat[loop.torso_id][2::3],
                                                                  v.tilt_reflex_deg, u.base_config.gait.com_height,

@@ -1,15 +1,20 @@
-"""What cutting the swing in the air short costs on undisturbed ground (``WalkEnv(retime_swing=True)``).
+"""What landing the swing in the air early costs on undisturbed ground: re-timed or cut short.
 
     python -m eval.retime_cost [--terrains flat grass] [--step 3] [--json OUT]
 
-One episode per case, no challenge: the zero action until a point ``at`` (fraction) of step ``step``'s
-swing, then the ``t_ss`` action ``a`` until that swing lands, then zero again. With ``retime_swing`` the
-swing keeps its path and lands at lift-off + t_ss (no sooner than 0.15 s from then), so a large cut runs
-the rest of the path fast: the swing reference's accelerations grow with the square of the clock's rate.
-The JSON is ``{terrain: [case, ...]}``, each case with ``at``, ``t_ss_action``, ``touchdown_s``
+One episode per case, no challenge, the zero action throughout, and at a point ``at`` (fraction) of step
+``step``'s swing one of two changes. Re-timed (``WalkEnv(retime_swing=True)``): the ``t_ss`` action ``a``
+until that swing lands, then zero again; the swing keeps its path and lands at lift-off + t_ss (no sooner
+than 0.15 s from then), so a large cut runs the rest of the path fast: the swing reference's
+accelerations grow with the square of the clock's rate. Cut (``WalkingReference.cut_swing``): the foot
+put down the short way within ``cut_s`` at its current x and planned y.
+The JSON is ``{terrain: [case, ...]}``, each case with ``at``, ``t_ss_action``, ``cut_s`` (None for a
+re-timed case), ``touchdown_s``
 (planned, then actual), ``foot_acc_max`` (the swing foot's reference acceleration, largest component
 until touchdown, m/s^2) and, from lift-off to 1.5 s after the planned touchdown, ``tilt_max_deg`` (torso)
-and ``dcm_err_max_cm`` (horizontal), and ``fell``.
+and ``dcm_err_max_cm`` (horizontal), ``vrp_dev_max_cm`` (the reference VRP's largest horizontal distance
+from the nominal VRP of the final footholds and timing, from the change on: the replan's transient,
+which the stance foot has to realize), and ``fell``.
 """
 
 from __future__ import annotations
@@ -25,14 +30,17 @@ import numpy as np
 from eval._io import emit_json
 from toro_gym.terrain import TERRAINS
 
-CASES: tuple[tuple[float, float], ...] = ((0.3, 0.0), (0.3, -0.33), (0.3, -0.66), (0.3, -1.0), (0.5, -1.0),
-                                          (0.6, -1.0))
-"""(fraction of the swing, t_ss action) of each case; the first is the unchanged swing."""
+CASES: tuple[tuple[float, float, float | None], ...] = (
+    (0.3, 0.0, None), (0.3, -0.33, None), (0.3, -0.66, None), (0.3, -1.0, None), (0.5, -1.0, None),
+    (0.6, -1.0, None), (0.3, 0.0, 0.25), (0.5, 0.0, 0.25), (0.3, 0.0, 0.15),
+)
+"""(fraction of the swing, t_ss action, cut_s) of each case; the first is the unchanged swing."""
 TIMING_RANGE = 0.5
 """The env's timing_range: t_ss action -1 asks for half the nominal single support."""
 
 
-def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int = 0) -> dict[str, Any]:
+def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int = 0,
+                cut_s: float | None = None) -> dict[str, Any]:
     """One episode (see the module docstring)."""
     import gymnasium as gym
 
@@ -56,6 +64,10 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     done = terminated = False
     while not done:
         td = loop.reference.single_support_intervals()[step][1]
+        if cut_s is not None and t_on <= loop.t < td and loop.t + cut_s < td:
+            planned = loop.reference.footsteps[k].pose.pos
+            loop.reference.cut_swing(loop.t, loop.t + cut_s, (loop.sample.foot_pos[foot, 0], planned[1]))
+            td = loop.reference.single_support_intervals()[step][1]
         a[i_tss] = action if t_on <= loop.t < td else 0.0
         _, _, terminated, truncated, info = env.step(a)
         done = terminated or truncated
@@ -64,8 +76,14 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
             err = max(err, float(np.hypot(*(info["dcm"] - info["dcm_ref"])[:2])))
             if loop.t < td:
                 acc = max(acc, float(np.abs(loop.sample.foot_acc[foot]).max()))
+    ref = loop.reference
+    times = np.arange(t_on, min(td0 + 1.5, loop.t), 0.001)
+    vrp = ref.sample_many(times)["vrp"][:, :2]
+    nt, nv = ref.nominal_vrp_knots
+    nominal = np.stack([np.interp(times, nt, nv[:, d]) for d in range(2)], axis=1)
+    vrp_dev = float(np.sqrt(((vrp - nominal) ** 2).sum(axis=1)).max()) if len(times) else 0.0
     env.close()
-    return {"at": at, "t_ss_action": action, "touchdown_s": [td0, td], "foot_acc_max": acc,
+    return {"vrp_dev_max_cm": 100.0 * vrp_dev, "at": at, "t_ss_action": action, "cut_s": cut_s, "touchdown_s": [td0, td], "foot_acc_max": acc,
             "tilt_max_deg": tilt, "dcm_err_max_cm": 100.0 * err, "fell": bool(terminated)}
 
 
@@ -85,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: retime_cost: unknown terrain(s) {bad}; valid: {list(TERRAINS)}", file=sys.stderr)
         return 2
     try:
-        result = {t: [retime_case(t, at, a, args.step) for at, a in CASES] for t in args.terrains}
+        result = {t: [retime_case(t, at, a, args.step, cut_s=c) for at, a, c in CASES] for t in args.terrains}
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -63,12 +63,16 @@ def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys):
 
     plain = retime_cost.retime_case("flat", 0.3, 0.0)
     cut = retime_cost.retime_case("flat", 0.3, -1.0)
-    assert set(cut) == {"at", "t_ss_action", "touchdown_s", "foot_acc_max", "tilt_max_deg", "dcm_err_max_cm",
+    assert set(cut) == {"at", "t_ss_action", "cut_s", "touchdown_s", "foot_acc_max", "tilt_max_deg", "dcm_err_max_cm",
+                        "vrp_dev_max_cm",
                         "fell"}
     td0, td = plain["touchdown_s"]
     assert td == td0
     lo = td0 - 0.7  # flat: 0.7 s single support; -1 asks for half of it, 0.35 s, no sooner than 0.15 s on
     assert cut["touchdown_s"][1] == pytest.approx(max(lo + 0.35, lo + 0.3 * 0.7 + 0.02 + 0.15), abs=0.021)
     assert cut["foot_acc_max"] > 4 * plain["foot_acc_max"]  # the rest of the path, run fast
+    short = retime_cost.retime_case("flat", 0.3, 0.0, cut_s=0.25)  # the short way down instead
+    assert short["touchdown_s"][1] == pytest.approx(lo + 0.3 * 0.7 + 0.25, abs=0.021)
+    assert short["foot_acc_max"] < cut["foot_acc_max"]
     assert retime_cost.main(["--terrains", "ice"]) == 2
     assert "valid" in capsys.readouterr().err

@@ -565,6 +565,52 @@ def test_retiming_cuts_the_single_support_short_and_moves_the_vrp_to_the_next_fo
     assert ref.single_support_intervals()[4][1] == pytest.approx(td4)
 
 
+@SETTINGS
+@given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.1, 0.4),
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)), st.tuples(st.floats(-0.1, 0.1), st.floats(0.0, 0.1)))
+def test_cut_swing_lands_early_on_the_new_foothold_c2(ref: WalkingReference, which, frac, T, shift, later) -> None:
+    """``cut_swing``: C^2 at t_now, at rest on the new foothold at t_land, every swing still landing at
+    rest on its footstep (the foot's next swing starting from the new one), the single support ending at
+    t_land, and a later foothold offset leaving the cut step alone."""
+    swings = ref.single_support_intervals()
+    k = min(len(swings) - 1, int(which * len(swings)))
+    lo, td, _ = swings[k]
+    t_now = lo + frac * (td - lo)
+    t_land = t_now + T
+    foot = ref.footsteps[k].foot
+    before = ref.sample(t_now).copy()
+    target = before.foot_pos[foot, :2] + np.array(shift)
+    cut = ref.cut_swing(t_now, t_land, target)
+    assert cut == (t_land < td)
+    for name, v in state_jumps(before, ref.sample(t_now)).items():
+        assert v < 1e-9, (name, v)
+    if cut:
+        assert ref.single_support_intervals()[k][1] == pytest.approx(t_land)
+        np.testing.assert_allclose(ref.footsteps[k].pose.pos[:2], target, atol=1e-12)
+        assert not ref.cut_swing(t_now + 0.5 * T, t_land, target)  # once per swing
+        t_later, offset = t_now + later[1] * T, (later[0], later[0])
+        ref.replan(t_later, step_offset=offset)
+        np.testing.assert_allclose(ref.footsteps[k].pose.pos[:2], target, atol=1e-12)
+    for lo_k, td_k, j in ref.single_support_intervals():
+        f = ref.footsteps[j].foot
+        start, s = ref.plan.feet_before(j)[f], ref.sample(td_k)
+        np.testing.assert_allclose(ref.sample(lo_k).foot_pos[f], start.pos, atol=1e-12)
+        np.testing.assert_allclose(s.foot_pos[f], ref.footsteps[j].pose.pos, atol=1e-12)
+        for name in ("foot_vel", "foot_acc", "foot_angvel", "foot_angacc"):
+            np.testing.assert_allclose(getattr(s, name)[f], 0.0, atol=1e-9)
+    check_feet_c2(ref)
+    assert_c2(grid(ref), ref)
+
+
+@pytest.mark.parametrize("kw,field", [({"t_land": math.nan}, "t_land"), ({"target_xy": (0.0,)}, "target_xy"),
+                                      ({"target_xy": (0.0, math.inf)}, "target_xy")])
+def test_cut_swing_rejects_bad_values_naming_the_field(kw, field) -> None:
+    ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
+    args = {"t_now": 1.2, "t_land": 1.4, "target_xy": (0.1, 0.1), **kw}
+    with pytest.raises(ValueError, match=rf"cut_swing\.{field} = "):
+        ref.cut_swing(**args)
+
+
 @pytest.mark.parametrize("offset", [(0.1,), (0.0, math.nan), "ab"])
 def test_replan_rejects_a_bad_step_offset_naming_the_field(offset) -> None:
     ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])

@@ -223,6 +223,10 @@ class WalkingReference:
         """Step k -> its re-timed swing's clock u(t) (:meth:`_retime`): start times t_j, (T_j, coefficients
         (6,) of u in s = (t - t_j) / T_j), and the swing's duration in its own clock. u = t before the
         first t_j; the swing's pieces and corrections are functions of u."""
+        self._cuts: dict[int, tuple[float, float, np.ndarray, bool, float]] = {}
+        """Step k -> its cut-short swing (:meth:`cut_swing`): (t_cut, duration, coefficients (6, 6) of
+        (x, y, z, roll, pitch, yaw) in s = (t - t_cut) / duration, planar, the swing's duration before
+        the cut)."""
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
@@ -271,6 +275,12 @@ class WalkingReference:
         """``(times (K+1,), values (K+1, 3))`` of the piecewise-linear VRP, replans included."""
         return self._dcm.knot_t, self._dcm.knot_v
 
+    @property
+    def nominal_vrp_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, values (K, 3))`` of the VRP the current footholds and timing give without the
+        replans' transients (over the stance foot in single support, linear in double support)."""
+        return self._nominal_knots()
+
     def _set_stance_vrp(self) -> None:
         """VRP point of each single support (over its stance foot) and of the final stance."""
         plan, x0 = self.plan, self.com_init
@@ -312,8 +322,11 @@ class WalkingReference:
         for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
             entries.append((_STAT, blocks[n], t_td, lo))
             sw = self._swings[k]
-            clock = self._clocks.get(k)
-            T = td - lo if clock is None else clock[2]
+            clock, cut = self._clocks.get(k), self._cuts.get(k)
+            if clock is not None:
+                T = clock[2]
+            else:  # a cut swing's pieces keep the duration they had before the cut
+                T = td - lo if cut is None else cut[4]
             t_p = lo
             p_starts: list[float] = []
             pieces: list[tuple] = []
@@ -322,11 +335,15 @@ class WalkingReference:
                 pieces.append((_SWING, piece, t_p, w * T, sw.planar_rotation, k))
                 t_p += w * T
             if clock is None:
-                starts += p_starts
-                entries += pieces
+                keep = [i for i, t_p in enumerate(p_starts) if cut is None or t_p < cut[0]]
+                starts += [p_starts[i] for i in keep]
+                entries += [pieces[i] for i in keep]
             else:  # one entry: the pieces are found by the swing's clock, not by t
                 starts.append(lo)
                 entries.append((_WARPED, p_starts, pieces, k))
+            if cut is not None:  # its own quintic from t_cut on, no retarget corrections (k = None)
+                starts.append(cut[0])
+                entries.append((_SWING, cut[2], cut[0], cut[1], cut[3], None))
             starts.append(td)
             t_td = td
         entries.append((_STAT, blocks[-1], t_td, math.inf))
@@ -435,7 +452,7 @@ class WalkingReference:
         if retime_current and new_ss_val is not None:
             for k in range(self._n):
                 lo, td = sched.starts[1 + 2 * k], sched.ends[1 + 2 * k]
-                if lo <= t_now < td and td - t_now >= RETARGET_MIN:
+                if lo <= t_now < td and td - t_now >= RETARGET_MIN and k not in self._cuts:
                     td_new = max(lo + new_ss_val, t_now + RETARGET_MIN)
                     if abs(td_new - td) > 1e-9 and self._retime(k, t_now, lo, td, td_new):
                         ss[k] = td_new - lo
@@ -479,7 +496,7 @@ class WalkingReference:
             pose = FootPose(p.x + c * offset[0] - s_ * offset[1], p.y + s_ * offset[0] + c * offset[1],
                             p.z, p.roll, p.pitch, p.yaw)
             if lo <= t_now:  # in the air
-                if not self._retarget(k, t_now, lo, td, pose.pos[:2] - step.pose.pos[:2]):
+                if k in self._cuts or not self._retarget(k, t_now, lo, td, pose.pos[:2] - step.pose.pos[:2]):
                     continue
             else:
                 # the swing starts from the previous foothold if that moved too, else where it
@@ -557,6 +574,60 @@ class WalkingReference:
         np.dot(self._quintic_basis(1.0 if s > 1.0 else s, T_j), coef, out=self._clock_out)
         u, du, ddu = self._clock_out.tolist()
         return u, du, ddu
+
+    def cut_swing(self, t_now: float, t_land: float, target_xy: Sequence[float]) -> bool:
+        """Put the swing foot in the air down early: it lands at ``t_land`` on ``target_xy`` (m, world;
+        the step's planned height and orientation). From ``t_now`` each of its six coordinates follows
+        one quintic from its current value, rate and second rate to the new foothold at rest, so the
+        foot stays C^2 and takes the short way down instead of the rest of its planned path. The
+        step's foothold moves there, with the stance and the VRP on it and the foot's next swing
+        (which starts from it); the single support ends at ``t_land`` and every later phase moves
+        with it; the DCM/CoM are re-anchored at ``t_now`` as by :meth:`replan`. Later foothold offsets
+        and re-timings leave this step alone. Returns False (and changes nothing) unless a swing is in
+        the air at ``t_now``, not cut already, and ``t_now < t_land`` is before its planned touchdown.
+        Not in the paper; an early-touchdown reflex (docs/planning.md)."""
+        for name, v in (("t_now", t_now), ("t_land", t_land)):
+            if not math.isfinite(v):
+                raise ValueError(f"WalkingReference.cut_swing.{name} = {v!r}: must be finite")
+        try:
+            xy = np.asarray(target_xy, dtype=float).reshape(2)
+        except ValueError:
+            xy = np.full(2, np.nan)
+        if not np.all(np.isfinite(xy)):
+            raise ValueError(f"WalkingReference.cut_swing.target_xy = {target_xy!r}: must be a finite (x, y), m")
+        sched = self.schedule
+        k = next((k for k in range(self._n) if sched.starts[1 + 2 * k] <= t_now < sched.ends[1 + 2 * k]), None)
+        if k is None or k in self._cuts or not t_now < t_land < sched.ends[1 + 2 * k]:
+            return False
+        lo = sched.starts[1 + 2 * k]
+        step = self.plan.steps[k]
+        f = step.foot
+        fstarts, entries = self._feet_tl[f]
+        q, planar = self._swing_coords(entries[bisect_right(fstarts, t_now) - 1], t_now)
+        T = t_land - t_now
+        p = step.pose
+        pose = FootPose(float(xy[0]), float(xy[1]), p.z, p.roll, p.pitch, p.yaw)
+        coef = quintic_coefficients(q[0], q[1] * T, q[2] * T**2, pose.as_vector(), 0.0, 0.0, 1.0)
+        self._cuts[k] = (float(t_now), T, coef, planar and bool(np.all(q[1:, 3:5] == 0.0)),
+                         sched.ends[1 + 2 * k] - lo)
+        steps = list(self.plan.steps)
+        steps[k] = Footstep(f, pose)
+        n = sum(1 for s_ in steps[: k + 1] if s_.foot == f)  # this stance's index among the foot's
+        block = self._stat_blocks[f][n]
+        block[0] = pose.pos
+        block[3] = pose.rpy
+        k_next = next((j for j in range(k + 1, self._n) if steps[j].foot == f), None)
+        if k_next is not None:
+            self._swings[k_next] = swing_between(self.config, pose, steps[k_next].pose)
+        self.plan = FootstepPlan(self.plan.initial, tuple(steps))
+        self._set_stance_vrp()
+        self._ss[k] = t_land - lo
+        state = self._dcm.sample(t_now)
+        self._set_schedule()
+        x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
+        self._dcm = self._dcm.spliced(t_now, self._solve_tail(t_now, v, xi, x, self.replan_blend))
+        self.revision += 1
+        return True
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
         """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
@@ -647,11 +718,8 @@ class WalkingReference:
             else:
                 out.contact[foot] = False
                 out.contact_weight[foot] = 0.0
-                if e[0] == _SWING:
-                    self._swing_into(e, tc, feet, foot)
-                else:
-                    u, du, ddu = self._clock(e[3], tc)
-                    self._swing_into(e[2][max(0, bisect_right(e[1], u) - 1)], u, feet, foot, du, ddu)
+                tmp, planar = self._swing_coords(e, tc)
+                self._coords_into(tmp, planar, feet, foot)
             fl = self._floors[foot]
             if fl is not None and fl[1] <= tc < fl[3] and feet[0, foot, 2] < fl[0]:
                 feet[0, foot, 2] = fl[0]
@@ -672,8 +740,17 @@ class WalkingReference:
         B[2] = (0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
         return B
 
-    def _swing_into(self, e: tuple, t: float, feet: np.ndarray, foot: int, du: float = 1.0,
-                    ddu: float = 0.0) -> None:
+    def _swing_coords(self, e: tuple, t: float) -> tuple[np.ndarray, bool]:
+        """``(q (3, 6), planar)`` of swing timeline entry ``e`` at ``t``: rows position, rate and second
+        rate of (x, y, z, roll, pitch, yaw) (a scratch buffer), and whether roll and pitch are constant.
+        A re-timed swing's pieces are evaluated at its clock ``u(t)``, with the chain rule."""
+        if e[0] == _SWING:
+            return self._piece_coords(e, t), e[4]
+        u, du, ddu = self._clock(e[3], t)
+        piece = e[2][max(0, bisect_right(e[1], u) - 1)]
+        return self._piece_coords(piece, u, du, ddu), piece[4]
+
+    def _piece_coords(self, e: tuple, t: float, du: float = 1.0, ddu: float = 0.0) -> np.ndarray:
         """Swing piece ``e`` at ``t`` in the swing's clock; ``du``, ``ddu``: that clock's rate and
         acceleration (chain rule; 1 and 0 for a swing that was not re-timed)."""
         _, A, t0, T, planar, k = e
@@ -692,6 +769,11 @@ class WalkingReference:
             tmp[2] *= du * du
             tmp[2] += ddu * tmp[1]
             tmp[1] *= du
+        return tmp
+
+    @staticmethod
+    def _coords_into(tmp: np.ndarray, planar: bool, feet: np.ndarray, foot: int) -> None:
+        """Write swing coordinates ``tmp`` (3, 6) into the sample's feet block (world angular rates)."""
         feet[0:3, foot, :] = tmp[:, 0:3]
         feet[3, foot, :] = tmp[0, 3:6]
         if planar:
