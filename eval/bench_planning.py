@@ -66,7 +66,8 @@ def planning_figures(
         t0 = time.perf_counter_ns()
         r.replan(t_now, float(rng.uniform(0.4, 0.6)), retime_current=True)
         retime.append(time.perf_counter_ns() - t0)
-        for t in np.linspace(t_now, r.schedule.ends[r.schedule.phase_index(t_now)], 20, endpoint=False).tolist():
+        t_end = r.schedule.ends[r.schedule.phase_index(t_now)]
+        for t in np.linspace(t_now, t_end, 20, endpoint=False).tolist():
             t0 = time.perf_counter_ns()
             r.sample(t, out)
             retimed_sample.append(time.perf_counter_ns() - t0)

@@ -146,7 +146,8 @@ VARIANTS: dict[str, Variant] = {
                                     "steps only)", env={**_WIDE, **_QUICK}, dcm_foothold_gain=1.0,
                                     dcm_timing_scale=0.02, dcm_timing_deadzone=0.02, inward_timing=True),
     "cut_inward": Variant("the swing foot put down the short way within 0.25 s once the DCM error "
-                          "towards it exceeds 2 cm, at its x and planned y plus the error", cut_swing_error=0.02),
+                          "towards it exceeds 2 cm, at its x and planned y plus the error",
+                          cut_swing_error=0.02),
     "cut_inward_k1_wide": Variant("cut_inward with the DCM foothold rule (K = 1, ranges 0.2 m / 0.06 m)",
                                   env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.02),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
@@ -301,16 +302,18 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         if v.cut_swing_error:
             err = info["dcm"] - info["dcm_ref"]
             ref = loop.reference
-            k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S), None)
-            if k is not None and k not in cut and inward_error(err, tuple(loop.sample.contact)) > v.cut_swing_error:
+            k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S),
+                     None)
+            towards = inward_error(err, tuple(loop.sample.contact))
+            if k is not None and k not in cut and towards > v.cut_swing_error:
                 step = ref.footsteps[k]
                 target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
                 if ref.cut_swing(t, t + CUT_LANDING_S, target):
                     cut.add(k)
         if v.tilt_reflex_deg:
-            action[i_tss], action[foothold] = tilt_reflex_action(loop.data.xmat[loop.torso_id][2::3],
-                                                                 v.tilt_reflex_deg, u.base_config.gait.com_height,
-                                                                 u.step_range)
+            torso_z = loop.data.xmat[loop.torso_id][2::3]
+            action[i_tss], action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
+                                                                 u.base_config.gait.com_height, u.step_range)
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))

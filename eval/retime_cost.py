@@ -83,7 +83,8 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     nominal = np.stack([np.interp(times, nt, nv[:, d]) for d in range(2)], axis=1)
     vrp_dev = float(np.sqrt(((vrp - nominal) ** 2).sum(axis=1)).max()) if len(times) else 0.0
     env.close()
-    return {"vrp_dev_max_cm": 100.0 * vrp_dev, "at": at, "t_ss_action": action, "cut_s": cut_s, "touchdown_s": [td0, td], "foot_acc_max": acc,
+    return {"at": at, "t_ss_action": action, "cut_s": cut_s, "touchdown_s": [td0, td], "foot_acc_max": acc,
+            "vrp_dev_max_cm": 100.0 * vrp_dev,
             "tilt_max_deg": tilt, "dcm_err_max_cm": 100.0 * err, "fell": bool(terminated)}
 
 

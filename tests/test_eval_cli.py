@@ -63,8 +63,8 @@ def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys):
 
     plain = retime_cost.retime_case("flat", 0.3, 0.0)
     cut = retime_cost.retime_case("flat", 0.3, -1.0)
-    assert set(cut) == {"at", "t_ss_action", "cut_s", "touchdown_s", "foot_acc_max", "tilt_max_deg", "dcm_err_max_cm",
-                        "vrp_dev_max_cm",
+    assert set(cut) == {"at", "t_ss_action", "cut_s", "touchdown_s", "foot_acc_max", "tilt_max_deg",
+                        "dcm_err_max_cm", "vrp_dev_max_cm",
                         "fell"}
     td0, td = plain["touchdown_s"]
     assert td == td0

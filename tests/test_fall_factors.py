@@ -18,11 +18,11 @@ from eval.fall_factors import (
     dcm_foothold_action,
     dcm_timing_action,
     inward_error,
-    tilt_reflex_action,
     push_class,
     push_outcomes,
     push_records,
     sign_test_p,
+    tilt_reflex_action,
     with_overrides,
 )
 from toro_gym.envs.walk import ACTION_NAMES, ChallengeConfig, WalkEnv

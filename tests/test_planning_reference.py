@@ -525,7 +525,7 @@ def test_retiming_the_swing_in_the_air_keeps_its_path_and_stays_c2(ref: WalkingR
                 assert new[:, 2].max() == pytest.approx(path[:, 2].max(), abs=1e-6)
         t_prev = t_now
     # every swing still lands at rest on its footstep, the feet and the CoM C^2 everywhere
-    for lo, td, k in ref.single_support_intervals():
+    for _, td, k in ref.single_support_intervals():
         foot = ref.footsteps[k].foot
         s = ref.sample(td)
         np.testing.assert_allclose(s.foot_pos[foot], ref.footsteps[k].pose.pos, atol=1e-12)
@@ -567,8 +567,10 @@ def test_retiming_cuts_the_single_support_short_and_moves_the_vrp_to_the_next_fo
 
 @SETTINGS
 @given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.1, 0.4),
-       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)), st.tuples(st.floats(-0.1, 0.1), st.floats(0.0, 0.1)))
-def test_cut_swing_lands_early_on_the_new_foothold_c2(ref: WalkingReference, which, frac, T, shift, later) -> None:
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)),
+       st.tuples(st.floats(-0.1, 0.1), st.floats(0.0, 0.1)))
+def test_cut_swing_lands_early_on_the_new_foothold_c2(ref: WalkingReference, which, frac, T, shift,
+                                                       later) -> None:
     """``cut_swing``: C^2 at t_now, at rest on the new foothold at t_land, every swing still landing at
     rest on its footstep (the foot's next swing starting from the new one), the single support ending at
     t_land, and a later foothold offset leaving the cut step alone."""

@@ -210,12 +210,13 @@ class WalkEnv(gym.Env):
     current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
     to the single support in progress: its swing is re-timed from its current state to land at
     lift-off + t_ss, but no sooner than 0.15 s from now (a step cut short lands then; a swing within
-    0.15 s of its touchdown keeps it): an early (or late) touchdown as a reflex. The foothold offset (rounded to 1 mm, in each step's heading
-    frame, from the nominal footstep) applies to every step that has not landed, with the VRP over
-    it (``WalkingReference.replan``; a swing in the air is retargeted while its horizontal motion
-    has 0.15 s left); a landed step keeps its foothold, so holding an offset shifts the rest of the
-    path. ``replan`` is called only when the rounded
-    timing or offset changes.
+    0.15 s of its touchdown keeps it), along its planned path: an early (or late) touchdown. Off by
+    default: every rule tried with it fell more often (README, Training). The foothold offset
+    (rounded to 1 mm, in each step's heading frame, from the nominal footstep) applies to every step
+    that has not landed, with the VRP over it (``WalkingReference.replan``; a swing in the air is
+    retargeted while its horizontal motion has 0.15 s left); a landed step keeps its foothold, so
+    holding an offset shifts the rest of the path. ``replan`` is called only when the rounded timing
+    or offset changes.
     Weights apply from the next MPC solve (every 20 ms; with the default ``policy_dt = 0.02`` every
     action lands on a solve).
 

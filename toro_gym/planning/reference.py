@@ -44,6 +44,11 @@ like the standing-to-walking transition, at the current state instead of at rest
   -> CoM velocity continuous (``xdot = (xi - x)/b``) and DCM continuous,
 * the rest waypoint solved again so the CoM still ends at rest.
 
+With ``retime_current`` the single support in progress takes the new ``t_ss`` too: its swing keeps
+its path on a new clock (``_retime``). :meth:`WalkingReference.cut_swing` instead puts the swing in
+the air down on a new foothold the short way (one quintic from its current state). Both re-anchor the
+DCM in the same way.
+
 So the CoM is C^2 through a replan (position, velocity and acceleration continuous; the jerk
 steps, as it does at every VRP knot). ``tau_r = 1.25 b`` maximises the DCM shift per unit VRP
 deviation (``dcm.hat_gain``: ~0.41), so a DCM mismatch ``d`` between old and new timing costs a
@@ -230,8 +235,8 @@ class WalkingReference:
         self._set_schedule()
         self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.revision = 0
-        """Incremented whenever the reference changes (:meth:`replan`, :meth:`relocate_stance_foot`,
-        :meth:`land_early`): samples taken at an older revision are stale."""
+        """Incremented whenever the reference changes (:meth:`replan`, :meth:`cut_swing`,
+        :meth:`relocate_stance_foot`, :meth:`land_early`): samples taken at an older revision are stale."""
         # sampling scratch
         self._clock_out = np.zeros(3)
         self._basis = np.zeros((3, 6))
@@ -594,9 +599,11 @@ class WalkingReference:
         except ValueError:
             xy = np.full(2, np.nan)
         if not np.all(np.isfinite(xy)):
-            raise ValueError(f"WalkingReference.cut_swing.target_xy = {target_xy!r}: must be a finite (x, y), m")
+            raise ValueError(
+                f"WalkingReference.cut_swing.target_xy = {target_xy!r}: must be a finite (x, y), m")
         sched = self.schedule
-        k = next((k for k in range(self._n) if sched.starts[1 + 2 * k] <= t_now < sched.ends[1 + 2 * k]), None)
+        k = next((k for k in range(self._n) if sched.starts[1 + 2 * k] <= t_now < sched.ends[1 + 2 * k]),
+                 None)
         if k is None or k in self._cuts or not t_now < t_land < sched.ends[1 + 2 * k]:
             return False
         lo = sched.starts[1 + 2 * k]
