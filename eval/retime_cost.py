@@ -1,6 +1,6 @@
 """What landing the swing in the air early costs on undisturbed ground: re-timed or cut short.
 
-    python -m eval.retime_cost [--terrains flat grass] [--step 3] [--json OUT]
+    python -m eval.retime_cost [--terrains flat grass] [--step 3] [--json OUT] [--frame PNG]
 
 One episode per case, no challenge, the zero action throughout, and at a point ``at`` (fraction) of step
 ``step``'s swing one of two changes. Re-timed (``WalkEnv(retime_swing=True)``): the ``t_ss`` action ``a``
@@ -14,7 +14,8 @@ re-timed case), ``touchdown_s``
 until touchdown, m/s^2) and, from lift-off to 1.5 s after the planned touchdown, ``tilt_max_deg`` (torso)
 and ``dcm_err_max_cm`` (horizontal), ``vrp_dev_max_cm`` (the reference VRP's largest horizontal distance
 from the nominal VRP of the final footholds and timing, from the change on: the replan's transient,
-which the stance foot has to realize), and ``fell``.
+which the stance foot has to realize), and ``fell``. ``--frame`` writes the first terrain's full cut at
+30 % (``t_ss`` action -1) seen from the front: at the change and at the largest torso tilt.
 """
 
 from __future__ import annotations
@@ -40,14 +41,16 @@ TIMING_RANGE = 0.5
 
 
 def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int = 0,
-                cut_s: float | None = None) -> dict[str, Any]:
-    """One episode (see the module docstring)."""
+                cut_s: float | None = None, frame: Path | None = None) -> dict[str, Any]:
+    """One episode (see the module docstring); ``frame``: write the front view at the change and at
+    the largest tilt there, side by side (PNG)."""
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids)
 
     env = gym.make("toro_gym/Walk-v0", terrain=terrain, episode_seconds=9.0, retime_swing=True,
-                   timing_range=TIMING_RANGE)
+                   timing_range=TIMING_RANGE, render_mode="rgb_array" if frame else None, width=400,
+                   height=400)
     u = env.unwrapped
     env.reset(seed=seed)
     loop = u.loop
@@ -61,6 +64,10 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     i_tss = u.action_names.index("t_ss")
     tilt = err = acc = 0.0
     td = td0
+    shots: list[np.ndarray] = []
+    if frame is not None:
+        env.render()
+        u._camera.azimuth, u._camera.distance, u._camera.elevation = 180.0, 2.6, -5.0  # from the front
     done = terminated = False
     while not done:
         td = loop.reference.single_support_intervals()[step][1]
@@ -71,8 +78,13 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
         a[i_tss] = action if t_on <= loop.t < td else 0.0
         _, _, terminated, truncated, info = env.step(a)
         done = terminated or truncated
+        if frame is not None and not shots and loop.t >= t_on:
+            shots = [env.render(), env.render()]
         if lo < loop.t < td0 + 1.5:
-            tilt = max(tilt, math.degrees(math.acos(min(1.0, float(loop.data.xmat[loop.torso_id][8])))))
+            tilt_now = math.degrees(math.acos(min(1.0, float(loop.data.xmat[loop.torso_id][8]))))
+            if frame is not None and shots and tilt_now > tilt:
+                shots[1] = env.render()
+            tilt = max(tilt, tilt_now)
             err = max(err, float(np.hypot(*(info["dcm"] - info["dcm_ref"])[:2])))
             if loop.t < td:
                 acc = max(acc, float(np.abs(loop.sample.foot_acc[foot]).max()))
@@ -83,6 +95,11 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     nominal = np.stack([np.interp(times, nt, nv[:, d]) for d in range(2)], axis=1)
     vrp_dev = float(np.sqrt(((vrp - nominal) ** 2).sum(axis=1)).max()) if len(times) else 0.0
     env.close()
+    if frame is not None:
+        import imageio.v3 as iio
+
+        frame.parent.mkdir(parents=True, exist_ok=True)
+        iio.imwrite(frame, np.concatenate(shots, axis=1))
     return {"at": at, "t_ss_action": action, "cut_s": cut_s, "touchdown_s": [td0, td], "foot_acc_max": acc,
             "vrp_dev_max_cm": 100.0 * vrp_dev,
             "tilt_max_deg": tilt, "dcm_err_max_cm": 100.0 * err, "fell": bool(terminated)}
@@ -94,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"terrains; valid: {', '.join(TERRAINS)}")
     p.add_argument("--step", type=int, default=3, help="which step's swing is cut (0-based)")
     p.add_argument("--json", type=Path, default=None, help="write the JSON here too")
+    p.add_argument("--frame", type=Path, default=None,
+                   help="PNG of the first terrain's full cut at 30 %%: at the change and at the largest tilt")
     return p
 
 
@@ -108,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.frame is not None:
+        retime_case(args.terrains[0], 0.3, -1.0, args.step, frame=args.frame)
     emit_json(result, args.json)
     return 0
 

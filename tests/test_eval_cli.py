@@ -58,7 +58,7 @@ def test_default_config_validates_terrain_and_seconds():
         default_config("flat", -1.0)
 
 
-def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys):
+def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys, tmp_path):
     from eval import retime_cost
 
     plain = retime_cost.retime_case("flat", 0.3, 0.0)
@@ -74,5 +74,10 @@ def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys):
     short = retime_cost.retime_case("flat", 0.3, 0.0, cut_s=0.25)  # the short way down instead
     assert short["touchdown_s"][1] == pytest.approx(lo + 0.3 * 0.7 + 0.25, abs=0.021)
     assert short["foot_acc_max"] < cut["foot_acc_max"]
+    png = tmp_path / "f.png"
+    retime_cost.retime_case("flat", 0.6, -1.0, frame=png)  # the change and the largest tilt, side by side
+    import imageio.v3 as iio
+
+    assert iio.imread(png).shape == (400, 800, 3)
     assert retime_cost.main(["--terrains", "ice"]) == 2
     assert "valid" in capsys.readouterr().err
