@@ -20,16 +20,20 @@ which the stance foot has to realize), and ``fell``. ``--frame`` writes the firs
 
 from __future__ import annotations
 
-import argparse
-import math
-import sys
-from pathlib import Path
-from typing import Any
+import os
 
-import numpy as np
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --frame (before mujoco loads)
 
-from eval._io import emit_json
-from toro_gym.terrain import TERRAINS
+import argparse  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from eval._io import emit_json  # noqa: E402
+from toro_gym.terrain import TERRAINS  # noqa: E402
 
 CASES: tuple[tuple[float, float, float | None], ...] = (
     (0.3, 0.0, None), (0.3, -0.33, None), (0.3, -0.66, None), (0.3, -1.0, None), (0.5, -1.0, None),
