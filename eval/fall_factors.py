@@ -69,13 +69,14 @@ class Variant:
     dcm_timing_scale: float = 0.0
     """Step sooner while the DCM error is large: the rule's ``t_ss`` action (:func:`dcm_timing_action`)
     reaches -1 at this horizontal DCM error beyond the dead zone, m; 0 = off. With the env's
-    ``retime_swing`` it cuts the swing in the air short too."""
+    ``retime_swing`` it cuts the swing in the air short too. Held by :func:`latch_timing` (only
+    shorter within a single support, held through the double support)."""
     dcm_timing_deadzone: float = 0.0
     """DCM error below which the timing rule does nothing, m."""
     inward_timing: bool = False
     """The timing rule reads only the DCM error's sideways part towards the swing foot
-    (:func:`inward_error`), and only in single support: the one error that putting the swing foot
-    down sooner can catch."""
+    (:func:`inward_error`, 0 when it points away), and only in single support: the one error that
+    putting the swing foot down sooner can catch."""
     cut_swing_error: float = 0.0
     """Put the swing foot down within ``CUT_LANDING_S`` (``WalkingReference.cut_swing``, the short way
     down) once the DCM error towards it (:func:`inward_error`) exceeds this, m, at most once per swing
@@ -205,6 +206,17 @@ def dcm_timing_action(dcm_err: np.ndarray, scale: float, deadzone: float = 0.0) 
     return -min(1.0, max(0.0, excess) / scale)
 
 
+def latch_timing(held: float, ask: float | None, fresh: bool) -> float:
+    """The timing rules' ``t_ss`` action: ``ask`` at the first env step of a single support (``fresh``);
+    later in it the smaller of ``held`` and ``ask``, so a step asked to be cut short is not slowed
+    back (with ``retime_swing`` every change of the action re-times the swing in the air); ``held``
+    where ``ask`` is None (double support, or nothing asked), so the next single support starts with
+    it."""
+    if ask is None:
+        return held
+    return ask if fresh else min(held, ask)
+
+
 def inward_error(dcm_err: np.ndarray, contact: tuple[bool, bool]) -> float:
     """The DCM error's sideways part towards the swing foot's side, m (world y; the course runs along
     +x), in single support (``contact`` = planned (left, right)); 0 in double support."""
@@ -215,8 +227,8 @@ def inward_error(dcm_err: np.ndarray, contact: tuple[bool, bool]) -> float:
 
 
 def cut_swing_target(foot_xy: np.ndarray, planned_xy: np.ndarray, dcm_err: np.ndarray) -> np.ndarray:
-    """Where a cut swing lands (world xy, m): the foot's current x and its planned y, both moved by the
-    DCM error (the foothold rule with K = 1)."""
+    """Where a cut swing lands (world xy, m): the swing reference's current x (where the cut starts) and
+    the step's planned y, both moved by the DCM error (the foothold rule with K = 1)."""
     return np.array([foot_xy[0], planned_xy[1]], dtype=float) + np.asarray(dcm_err[:2], dtype=float)
 
 
@@ -283,6 +295,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     push_classes: list[str] = []
     cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
     cut: set[int] = set()  # steps whose swing was cut short
+    held_step = -1  # the single support the timing rule's action was last set in
     done = False
     while not done:
         t = loop.t
@@ -294,11 +307,15 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                 tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
             action[foothold] = dcm_foothold_action(info["dcm"] - info["dcm_ref"], v.dcm_foothold_gain,
                                                    u.step_range, tau, loop.wbc.b)
+        single = bool(loop.sample.contact[0]) != bool(loop.sample.contact[1])
+        ask: float | None = None  # the timing rule's t_ss action this step (None: nothing to say)
         if v.dcm_timing_scale:
             err = info["dcm"] - info["dcm_ref"]
             if v.inward_timing:
-                err = np.array([inward_error(err, tuple(loop.sample.contact)), 0.0])
-            action[i_tss] = dcm_timing_action(err, v.dcm_timing_scale, v.dcm_timing_deadzone)
+                towards = inward_error(err, tuple(loop.sample.contact))
+                err = np.array([max(0.0, towards), 0.0])
+            if single or not v.inward_timing:
+                ask = dcm_timing_action(err, v.dcm_timing_scale, v.dcm_timing_deadzone)
         if v.cut_swing_error:
             err = info["dcm"] - info["dcm_ref"]
             ref = loop.reference
@@ -312,8 +329,13 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                     cut.add(k)
         if v.tilt_reflex_deg:
             torso_z = loop.data.xmat[loop.torso_id][2::3]
-            action[i_tss], action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
-                                                                 u.base_config.gait.com_height, u.step_range)
+            ask, action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
+                                                       u.base_config.gait.com_height, u.step_range)
+        if v.dcm_timing_scale or v.tilt_reflex_deg:
+            fresh = single and loop.sample.step_index != held_step
+            action[i_tss] = latch_timing(float(action[i_tss]), ask if single or fresh else None, fresh)
+            if single:
+                held_step = loop.sample.step_index
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))

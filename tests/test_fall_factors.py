@@ -18,6 +18,7 @@ from eval.fall_factors import (
     dcm_foothold_action,
     dcm_timing_action,
     inward_error,
+    latch_timing,
     push_class,
     push_outcomes,
     push_records,
@@ -91,6 +92,13 @@ def test_timing_rule_is_rotation_invariant_and_saturates_at_its_scale(ex, ey, an
     dz = 0.02
     assert dcm_timing_action(np.array([ex, ey, 0.0]), scale, dz) == pytest.approx(
         -min(1.0, max(0.0, np.hypot(ex, ey) - dz) / scale))
+
+
+def test_timing_latch_only_shortens_within_a_single_support_and_holds_through_double_support():
+    assert latch_timing(-0.2, -0.7, fresh=False) == -0.7  # a bigger cut is taken
+    assert latch_timing(-0.7, 0.0, fresh=False) == -0.7  # not slowed back within the swing
+    assert latch_timing(-0.7, None, fresh=False) == -0.7  # double support: held for the next step
+    assert latch_timing(-0.7, 0.0, fresh=True) == 0.0  # the next single support starts afresh
 
 
 def test_inward_error_points_towards_the_swing_foot():
