@@ -210,7 +210,8 @@ class WalkEnv(gym.Env):
     current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
     to the single support in progress: its swing is re-timed from its current state to land at
     lift-off + t_ss, but no sooner than 0.15 s from now (a step cut short lands then; a swing within
-    0.15 s of its touchdown keeps it), along its planned path: an early (or late) touchdown. Off by
+    0.15 s of its touchdown keeps it), along its planned path: an early (or late) touchdown. Every
+    change of the rounded t_ss re-times it again, so letting go of a cut slows the swing back. Off by
     default: every rule tried with it fell more often (README, Training). The foothold offset
     (rounded to 1 mm, in each step's heading frame, from the nominal footstep) applies to every step
     that has not landed, with the VRP over it (``WalkingReference.replan``; a swing in the air is
