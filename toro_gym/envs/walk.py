@@ -212,12 +212,12 @@ class WalkEnv(gym.Env):
     lift-off + t_ss, but no sooner than 0.15 s from now (a step cut short lands then; a swing within
     0.15 s of its touchdown keeps it), along its planned path: an early (or late) touchdown. Every
     change of the rounded t_ss re-times it again, so letting go of a cut slows the swing back. Off by
-    default: every rule tried with it fell more often (README, Training). The foothold offset
-    (rounded to 1 mm, in each step's heading frame, from the nominal footstep) applies to every step
-    that has not landed, with the VRP over it (``WalkingReference.replan``; a swing in the air is
-    retargeted while its horizontal motion has 0.15 s left); a landed step keeps its foothold, so
-    holding an offset shifts the rest of the path. ``replan`` is called only when the rounded timing
-    or offset changes.
+    default: every rule tried with it fell more often than without it (README, Training). The
+    foothold offset (rounded to 1 mm, in each step's heading frame, from the nominal footstep) applies
+    to every step that has not landed, with the VRP over it (``WalkingReference.replan``; a swing in
+    the air is retargeted while its horizontal motion has 0.15 s left); a landed step keeps its
+    foothold, so holding an offset shifts the rest of the path. ``replan`` is called only when the
+    rounded timing or offset changes.
     Weights apply from the next MPC solve (every 20 ms; with the default ``policy_dt = 0.02`` every
     action lands on a solve).
 
