@@ -41,6 +41,7 @@ import numpy as np
 
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
+from toro_gym.metrics import tilt_deg
 
 ENV_ID = "toro_gym/WalkMixed-v0"
 
@@ -301,27 +302,23 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         t = loop.t
         while len(push_classes) < len(pushes) and pushes[len(push_classes)].t <= t:
             push_classes.append(push_class(pushes[len(push_classes)].force, tuple(loop.sample.contact)))
+        err = info["dcm"] - info["dcm_ref"]
+        contact = tuple(loop.sample.contact)
+        single = contact[0] != contact[1]
+        towards = inward_error(err, contact)
         if v.dcm_foothold_gain:
             tau = None
             if v.dcm_foothold_predict:
                 tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
-            action[foothold] = dcm_foothold_action(info["dcm"] - info["dcm_ref"], v.dcm_foothold_gain,
-                                                   u.step_range, tau, loop.wbc.b)
-        single = bool(loop.sample.contact[0]) != bool(loop.sample.contact[1])
+            action[foothold] = dcm_foothold_action(err, v.dcm_foothold_gain, u.step_range, tau, loop.wbc.b)
         ask: float | None = None  # the timing rule's t_ss action this step (None: nothing to say)
-        if v.dcm_timing_scale:
-            err = info["dcm"] - info["dcm_ref"]
-            if v.inward_timing:
-                towards = inward_error(err, tuple(loop.sample.contact))
-                err = np.array([max(0.0, towards), 0.0])
-            if single or not v.inward_timing:
-                ask = dcm_timing_action(err, v.dcm_timing_scale, v.dcm_timing_deadzone)
+        if v.dcm_timing_scale and (single or not v.inward_timing):
+            rule_err = np.array([max(0.0, towards), 0.0]) if v.inward_timing else err
+            ask = dcm_timing_action(rule_err, v.dcm_timing_scale, v.dcm_timing_deadzone)
         if v.cut_swing_error:
-            err = info["dcm"] - info["dcm_ref"]
             ref = loop.reference
             k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S),
                      None)
-            towards = inward_error(err, tuple(loop.sample.contact))
             if k is not None and k not in cut and towards > v.cut_swing_error:
                 step = ref.footsteps[k]
                 target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
@@ -345,7 +342,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     env.close()
     return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
             "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch,
-            "tilt_max_deg": math.degrees(math.acos(max(-1.0, cos_tilt))),
+            "tilt_max_deg": tilt_deg(cos_tilt),
             "pushes": push_records(pushes, push_classes, bool(terminated), t_end)}
 
 

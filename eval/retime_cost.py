@@ -25,7 +25,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --frame (before mujoco loads)
 
 import argparse  # noqa: E402
-import math  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -33,6 +32,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 from eval._io import emit_json  # noqa: E402
+from toro_gym.metrics import tilt_deg  # noqa: E402
 from toro_gym.terrain import TERRAINS  # noqa: E402
 
 CASES: tuple[tuple[float, float, float | None], ...] = (
@@ -83,9 +83,10 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
         _, _, terminated, truncated, info = env.step(a)
         done = terminated or truncated
         if frame is not None and not shots and loop.t >= t_on:
-            shots = [env.render(), env.render()]
+            first = env.render()
+            shots = [first, first]
         if lo < loop.t < td0 + 1.5:
-            tilt_now = math.degrees(math.acos(min(1.0, float(loop.data.xmat[loop.torso_id][8]))))
+            tilt_now = tilt_deg(float(loop.data.xmat[loop.torso_id][8]))
             if frame is not None and shots and tilt_now > tilt:
                 shots[1] = env.render()
             tilt = max(tilt, tilt_now)

@@ -79,6 +79,12 @@ class Recorder:
         return getattr(self, name)[: self.k]
 
 
+def tilt_deg(cos_tilt: float) -> float:
+    """A body's tilt from the vertical, deg, from the cosine of its z axis against the world's
+    (``R[2, 2]``; clamped to [-1, 1] against rounding)."""
+    return math.degrees(math.acos(min(1.0, max(-1.0, cos_tilt))))
+
+
 def measured_cop(wrenches: np.ndarray, p_feet: np.ndarray, contact: np.ndarray) -> np.ndarray:
     """CoP (x, y) of the total ground reaction (``wrenches`` (2, 6) at the sole centres ``p_feet``,
     world) on the horizontal plane at the mean height of the feet in contact."""
@@ -144,8 +150,7 @@ def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: 
         "tau_max_jump_Nm": tau_jump,
         "stance_foot_angvel_rms": _rms_norm(stance_w),
         "stance_foot_vel_rms": _rms_norm(stance_v),
-        "waist_tilt_max_deg": math.degrees(math.acos(min(1.0, max(-1.0, float(
-            rec.view("waist_cos_tilt").min()))))) if k else 0.0,
+        "waist_tilt_max_deg": tilt_deg(float(rec.view("waist_cos_tilt").min())) if k else 0.0,
         "qp_nonoptimal": int(np.count_nonzero(rec.view("qp_nonoptimal"))),
         "torque_clipped_ticks": int(np.count_nonzero(rec.view("clipped"))),
         "controller_us_median": float(np.median(us)) if k else 0.0,

@@ -472,12 +472,16 @@ class WalkingReference:
             x0 = self.com_init
             self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         else:  # the old DCM trajectory is still in place: anchor the tail at its state
-            state = self._dcm.sample(t_now)
-            x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
-            tail = self._solve_tail(t_now, v, xi, x, self.replan_blend)
-            self._dcm = self._dcm.spliced(t_now, tail)
+            self._reanchor(t_now)
         self.revision += 1
         return True
+
+    def _reanchor(self, t_now: float) -> None:
+        """Replace the DCM/CoM from ``t_now`` on by the current schedule's, anchored at the old
+        trajectory's state there (module docstring: C^2 at ``t_now``)."""
+        state = self._dcm.sample(t_now)
+        x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
+        self._dcm = self._dcm.spliced(t_now, self._solve_tail(t_now, v, xi, x, self.replan_blend))
 
     def _offset_steps(self, t_now: float, offset: np.ndarray) -> None:
         """Move every step that has not landed to its nominal pose plus ``offset`` (rotated by the
@@ -629,10 +633,8 @@ class WalkingReference:
         self.plan = FootstepPlan(self.plan.initial, tuple(steps))
         self._set_stance_vrp()
         self._ss[k] = t_land - lo
-        state = self._dcm.sample(t_now)
         self._set_schedule()
-        x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
-        self._dcm = self._dcm.spliced(t_now, self._solve_tail(t_now, v, xi, x, self.replan_blend))
+        self._reanchor(t_now)
         self.revision += 1
         return True
 
