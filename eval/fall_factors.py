@@ -41,6 +41,7 @@ import numpy as np
 
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
+from toro_gym.constants import FOOT_WIDTH, LEFT
 from toro_gym.metrics import tilt_deg
 
 ENV_ID = "toro_gym/WalkMixed-v0"
@@ -82,6 +83,11 @@ class Variant:
     """Put the swing foot down within ``CUT_LANDING_S`` (``WalkingReference.cut_swing``, the short way
     down) once the DCM error towards it (:func:`inward_error`) exceeds this, m, at most once per swing
     (:func:`cut_swing_target`); 0 = off. A call on the planner, not an action of the env."""
+    cut_capture: bool = False
+    """With ``cut_swing_error``: a capture step. The reference restarts from the measured CoM and DCM
+    (``cut_swing``'s ``anchor``) and the foot lands where that plan needs no VRP transient
+    (``WalkingReference.capture_foothold``), sideways no closer than ``MIN_SOLE_GAP`` to the stance
+    foot's sole (:func:`capture_target`); else the plain cut (:func:`cut_swing_target`)."""
     tilt_reflex_deg: float = 0.0
     """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
@@ -93,6 +99,8 @@ _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 _QUICK = {"timing_range": 0.5}
 """Single support down to 0.45 s on the course (0.9 s nominal)."""
 _REFLEX = {**_WIDE, **_QUICK, "retime_swing": True}
+MIN_SOLE_GAP = 0.02
+"""Sideways gap kept between the soles by a capture step, m (the env's step_range_y bound keeps the same)."""
 CUT_LANDING_S = 0.25
 """How soon a cut swing lands, s (``cut_swing_error``)."""
 
@@ -115,6 +123,13 @@ VARIANTS: dict[str, Variant] = {
                                         "wbc.d_waist": (30.0, 30.0, 15.0)}),
     "torque_priority_x10": Variant("contact-QP weight of the CoM wrench's torque rows 1e4 instead of 1e3",
                                    config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
+    "torque_priority_k1_wide": Variant("torque_priority_x10 and dcm_foothold_k1_wide: the torso held "
+                                       "upright, the DCM error caught by stepping", env=_WIDE,
+                                       dcm_foothold_gain=1.0,
+                                       config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
+    "torque_priority_capture_k0.5_wide": Variant("torque_priority_x10 and capture_k0.5_wide", env=_WIDE,
+                                                 dcm_foothold_gain=0.5, dcm_foothold_predict=True,
+                                                 config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
     "t_ss_minus30": Variant("single support 30 % shorter (action t_ss = -1)", action={"t_ss": -1.0}),
     "t_ss_plus30": Variant("single support 30 % longer (action t_ss = +1)", action={"t_ss": 1.0}),
     "w_cop_x10": Variant("MPC CoP weight x 10 (action w_cop = +1)", action={"w_cop": 1.0}),
@@ -152,6 +167,14 @@ VARIANTS: dict[str, Variant] = {
                           cut_swing_error=0.02),
     "cut_inward_k1_wide": Variant("cut_inward with the DCM foothold rule (K = 1, ranges 0.2 m / 0.06 m)",
                                   env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.02),
+    "capture_cut": Variant("cut_inward as a capture step: the reference restarted from the measured CoM and "
+                           "DCM, the foot put down where that plan needs no VRP transient (the soles 2 cm "
+                           "apart at least)", cut_swing_error=0.02, cut_capture=True),
+    "capture_cut_4cm": Variant("capture_cut once the DCM error towards the swing foot exceeds 4 cm",
+                               cut_swing_error=0.04, cut_capture=True),
+    "capture_cut_4cm_k1_wide": Variant("capture_cut_4cm with the DCM foothold rule (K = 1, ranges 0.2 m / "
+                                       "0.06 m)", env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.04,
+                                       cut_capture=True),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
                                   "(-1 at 3 cm, retime_swing), footholds nominal",
                                   env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
@@ -231,6 +254,17 @@ def cut_swing_target(foot_xy: np.ndarray, planned_xy: np.ndarray, dcm_err: np.nd
     """Where a cut swing lands (world xy, m): the swing reference's current x (where the cut starts) and
     the step's planned y, both moved by the DCM error (the foothold rule with K = 1)."""
     return np.array([foot_xy[0], planned_xy[1]], dtype=float) + np.asarray(dcm_err[:2], dtype=float)
+
+
+def capture_target(capture_xy: np.ndarray, stance_y: float, swing_foot: int) -> np.ndarray:
+    """The capture foothold (world xy, m; the course runs along +x) moved sideways, if need be, to keep
+    the soles ``MIN_SOLE_GAP`` apart: the left foot (``swing_foot`` = 0) no less than ``FOOT_WIDTH +
+    MIN_SOLE_GAP`` left of the stance foot's centre ``stance_y``, the right one as far right."""
+    xy = np.array(capture_xy, dtype=float)
+    side = 1.0 if swing_foot == LEFT else -1.0
+    if side * (xy[1] - stance_y) < FOOT_WIDTH + MIN_SOLE_GAP:
+        xy[1] = stance_y + side * (FOOT_WIDTH + MIN_SOLE_GAP)
+    return xy
 
 
 def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: float,
@@ -321,8 +355,15 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                      None)
             if k is not None and k not in cut and towards > v.cut_swing_error:
                 step = ref.footsteps[k]
-                target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
-                if ref.cut_swing(t, t + CUT_LANDING_S, target):
+                anchor = None
+                if v.cut_capture:
+                    anchor = (info["com_pos"], info["dcm"])
+                    capture = ref.capture_foothold(t, t + CUT_LANDING_S, anchor, step.pose.pos[:2])
+                    stance_y = ref.plan.feet_before(k)[1 - step.foot].y
+                    target = capture_target(capture, stance_y, step.foot)
+                else:
+                    target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
+                if ref.cut_swing(t, t + CUT_LANDING_S, target, anchor):
                     cut.add(k)
         if v.tilt_reflex_deg:
             torso_z = loop.data.xmat[loop.torso_id][2::3]

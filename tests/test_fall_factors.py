@@ -14,7 +14,9 @@ from scipy.stats import binomtest
 
 from eval import fall_factors
 from eval.fall_factors import (
+    MIN_SOLE_GAP,
     VARIANTS,
+    capture_target,
     dcm_foothold_action,
     dcm_timing_action,
     inward_error,
@@ -26,6 +28,7 @@ from eval.fall_factors import (
     tilt_reflex_action,
     with_overrides,
 )
+from toro_gym.constants import FOOT_WIDTH, LEFT, RIGHT
 from toro_gym.envs.walk import ACTION_NAMES, ChallengeConfig, WalkEnv
 from toro_gym.scenarios import default_config
 from toro_gym.sim import Push
@@ -124,6 +127,19 @@ def test_tilt_reflex_steps_towards_the_lean_beyond_its_threshold(tilt_deg, headi
         np.testing.assert_allclose(foothold * step_range,
                                    np.clip(0.9 * np.sin(th) * np.array([np.cos(ps), np.sin(ps)]),
                                            -step_range, step_range), atol=1e-12)
+
+
+@given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.3, 0.3))
+def test_capture_target_keeps_the_soles_apart_and_is_mirror_symmetric(x, y, stance_y):
+    """A capture foothold on the swing foot's own side, far enough from the stance foot, is kept; one
+    closer (or across) moves sideways to FOOT_WIDTH + MIN_SOLE_GAP from it; x is never changed; the
+    right foot is the mirror image of the left."""
+    gap = FOOT_WIDTH + MIN_SOLE_GAP
+    left = capture_target(np.array([x, y]), stance_y, LEFT)
+    assert left[0] == x
+    assert left[1] == (y if y - stance_y >= gap else pytest.approx(stance_y + gap))
+    right = capture_target(np.array([x, -y]), -stance_y, RIGHT)
+    np.testing.assert_allclose(right, [x, -left[1]], atol=1e-12)
 
 
 _SUPPORTS = st.sampled_from([(True, False), (False, True), (True, True)])

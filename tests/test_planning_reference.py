@@ -8,6 +8,7 @@ weights; and continuity through replanning.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 
@@ -604,8 +605,77 @@ def test_cut_swing_lands_early_on_the_new_foothold_c2(ref: WalkingReference, whi
     assert_c2(grid(ref), ref)
 
 
+@SETTINGS
+@given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.05, 0.9),
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)),
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)),
+       st.tuples(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)))
+def test_cut_swing_anchored_at_a_measured_state_starts_there(ref: WalkingReference, which, frac, shift,
+                                                             dx, dxi) -> None:
+    """``cut_swing(..., anchor=(com, dcm))``: from t_now the horizontal CoM and DCM start at the given
+    state, the VRP (CoP reference) and the heights stay continuous, xi = x + b x_dot holds, the rest is
+    C^2 and the CoM still ends at rest over the final feet."""
+    swings = ref.single_support_intervals()
+    k = min(len(swings) - 1, int(which * len(swings)))
+    lo, td, _ = swings[k]
+    t_now = lo + frac * (td - lo)
+    t_land = min(td - 1e-3, t_now + 0.25)
+    before = ref.sample(t_now).copy()
+    com = before.com_pos + np.array([*dx, 0.3])  # the heights are the reference's, whatever is given
+    dcm = before.dcm + np.array([*dxi, -0.3])
+    target = before.foot_pos[ref.footsteps[k].foot, :2] + np.array(shift)
+    if not ref.cut_swing(t_now, t_land, target, anchor=(com, dcm)):
+        return
+    after = ref.sample(t_now)
+    np.testing.assert_allclose(after.com_pos[:2], com[:2], atol=1e-9)
+    np.testing.assert_allclose(after.dcm[:2], dcm[:2], atol=1e-9)
+    np.testing.assert_allclose(after.com_pos[2], before.com_pos[2], atol=1e-9)
+    np.testing.assert_allclose(after.dcm[2], before.dcm[2], atol=1e-9)
+    np.testing.assert_allclose(after.vrp, before.vrp, atol=1e-9)
+    np.testing.assert_allclose(after.dcm, after.com_pos + ref.b * after.com_vel, atol=1e-9)
+    end = ref.sample(ref.duration)
+    np.testing.assert_allclose(end.com_vel, 0.0, atol=1e-9)
+    np.testing.assert_allclose(end.com_pos[:2], 0.5 * (ref.plan.final[0].pos + ref.plan.final[1].pos)[:2],
+                               atol=1e-9)
+    check_feet_c2(ref)
+    assert_c2(ref.sample_many(np.arange(t_now + 1e-6, ref.duration, DT)), ref)
+
+
+@SETTINGS
+@given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.05, 0.6),
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)))
+def test_capture_foothold_needs_no_vrp_transient(ref: WalkingReference, which, frac, dxi) -> None:
+    """A cut at ``capture_foothold``, anchored at a measured DCM off the reference's, needs no anchor
+    waypoint: the VRP stays the nominal one (on the feet) from t_now on, the DCM starts at the measured
+    one, and a foothold 1 cm beside it would need a waypoint."""
+    swings = ref.single_support_intervals()
+    k = min(len(swings) - 1, int(which * len(swings)))
+    lo, td, _ = swings[k]
+    t_now = lo + frac * (td - lo)
+    t_land = min(td - 1e-3, t_now + 0.25)
+    s = ref.sample(t_now).copy()
+    anchor = (s.com_pos, s.dcm + np.array([*dxi, 0.0]))
+    planned = ref.footsteps[k].pose.pos[:2]
+    xy = ref.capture_foothold(t_now, t_land, anchor, planned)
+    beside = copy.deepcopy(ref)
+    if not ref.cut_swing(t_now, t_land, xy, anchor):
+        np.testing.assert_array_equal(xy, planned)
+        return
+    np.testing.assert_allclose(ref.anchor_waypoint, 0.0, atol=1e-9)
+    np.testing.assert_allclose(ref.sample(t_now).dcm[:2], anchor[1][:2], atol=1e-9)
+    nt, nv = ref.nominal_vrp_knots
+    times = np.linspace(t_now, ref.schedule.starts[-1], 50)
+    vrp = ref.sample_many(times)["vrp"]
+    for d in range(3):
+        np.testing.assert_allclose(vrp[:, d], np.interp(times, nt, nv[:, d]), atol=1e-9)
+    assert beside.cut_swing(t_now, t_land, xy + 0.01, anchor)
+    assert np.all(np.abs(beside.anchor_waypoint[:2]) > 1e-4)
+
+
 @pytest.mark.parametrize("kw,field", [({"t_land": math.nan}, "t_land"), ({"target_xy": (0.0,)}, "target_xy"),
-                                      ({"target_xy": (0.0, math.inf)}, "target_xy")])
+                                      ({"target_xy": (0.0, math.inf)}, "target_xy"),
+                                      ({"anchor": ((0.0, 0.0, 0.9),)}, "anchor"),
+                                      ({"anchor": ((0.0, 0.0, 0.9), (0.0, math.nan, 0.9))}, "anchor")])
 def test_cut_swing_rejects_bad_values_naming_the_field(kw, field) -> None:
     ref = WalkingReference.from_gait(GaitConfig(n_steps=3), FootPose(0, 0.1), FootPose(0, -0.1), [0, 0, 0.9])
     args = {"t_now": 1.2, "t_land": 1.4, "target_xy": (0.1, 0.1), **kw}

@@ -58,6 +58,7 @@ moves the VRP off the stance-foot centre for up to ``2 tau_r``.
 
 from __future__ import annotations
 
+import copy
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
@@ -233,7 +234,10 @@ class WalkingReference:
         (x, y, z, roll, pitch, yaw) in s = (t - t_cut) / duration, planar, the swing's duration before
         the cut)."""
         self._set_schedule()
-        self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+        self._dcm, _ = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+        self.anchor_waypoint = np.zeros(3)
+        """The last re-anchoring's waypoint (:meth:`replan`, :meth:`cut_swing`): the VRP's deviation from
+        the nominal one at ``t_now + tau_r``, m, world; 0 before any."""
         self.revision = 0
         """Incremented whenever the reference changes (:meth:`replan`, :meth:`cut_swing`,
         :meth:`relocate_stance_foot`, :meth:`land_early`): samples taken at an older revision are stale."""
@@ -372,12 +376,13 @@ class WalkingReference:
 
     def _solve_tail(
         self, t_a: float, v_a: np.ndarray, xi_a: np.ndarray, x_a: np.ndarray, tau: float
-    ) -> DcmTrajectory:
-        """The DCM/CoM from the anchor ``t_a`` on, for the current schedule (see module docstring)."""
+    ) -> tuple[DcmTrajectory, np.ndarray]:
+        """The DCM/CoM from the anchor ``t_a`` on, for the current schedule (see module docstring), and
+        the anchor waypoint's amplitude (m)."""
         nt, nv = self._nominal_knots()
         if self._n == 0:
             V, xi, x, _ = anchored_solution(nt, nv, [], self.b, x_a)
-            return DcmTrajectory.from_knots(nt, V, xi, x, self.b)
+            return DcmTrajectory.from_knots(nt, V, xi, x, self.b), np.zeros(3)
         t_rest = self.schedule.starts[-1] + REST_WAYPOINT * self.config.t_final
         tau = min(tau, (t_rest - t_a) / 3.0)
         knots = merge_knots(
@@ -396,8 +401,8 @@ class WalkingReference:
         hat = np.maximum(0.0, 1.0 - np.abs(knots - (t_a + tau)) / tau)
         rest = np.zeros(len(knots))
         rest[int(np.argmin(np.abs(knots - t_rest)))] = 1.0
-        V, xi, x, _ = anchored_solution(knots, V, [hat, rest], self.b, x_a, xi_a, rest_at_end=True)
-        return DcmTrajectory.from_knots(knots, V, xi, x, self.b)
+        V, xi, x, h = anchored_solution(knots, V, [hat, rest], self.b, x_a, xi_a, rest_at_end=True)
+        return DcmTrajectory.from_knots(knots, V, xi, x, self.b), h[0]
 
     # ------------------------------------------------------------------ replanning
     def replan(
@@ -470,18 +475,24 @@ class WalkingReference:
         self._set_schedule()
         if t_now <= 0.0:
             x0 = self.com_init
-            self._dcm = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+            self._dcm, _ = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         else:  # the old DCM trajectory is still in place: anchor the tail at its state
             self._reanchor(t_now)
         self.revision += 1
         return True
 
-    def _reanchor(self, t_now: float) -> None:
+    def _reanchor(self, t_now: float, anchor: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Replace the DCM/CoM from ``t_now`` on by the current schedule's, anchored at the old
-        trajectory's state there (module docstring: C^2 at ``t_now``)."""
+        trajectory's state there (module docstring: C^2 at ``t_now``), or, horizontally, at ``anchor`` =
+        (CoM, DCM) from the old VRP (the CoP reference stays continuous; the CoM reference jumps to the
+        given state; heights as before)."""
         state = self._dcm.sample(t_now)
         x, xi, v = state[SLICES["com_pos"]], state[SLICES["dcm"]], state[SLICES["vrp"]]
-        self._dcm = self._dcm.spliced(t_now, self._solve_tail(t_now, v, xi, x, self.replan_blend))
+        if anchor is not None:
+            x, xi = x.copy(), xi.copy()
+            x[:2], xi[:2] = anchor[0][:2], anchor[1][:2]
+        tail, self.anchor_waypoint = self._solve_tail(t_now, v, xi, x, self.replan_blend)
+        self._dcm = self._dcm.spliced(t_now, tail)
 
     def _offset_steps(self, t_now: float, offset: np.ndarray) -> None:
         """Move every step that has not landed to its nominal pose plus ``offset`` (rotated by the
@@ -584,14 +595,17 @@ class WalkingReference:
         u, du, ddu = self._clock_out.tolist()
         return u, du, ddu
 
-    def cut_swing(self, t_now: float, t_land: float, target_xy: Sequence[float]) -> bool:
+    def cut_swing(self, t_now: float, t_land: float, target_xy: Sequence[float],
+                  anchor: tuple[Sequence[float], Sequence[float]] | None = None) -> bool:
         """Put the swing foot in the air down early: it lands at ``t_land`` on ``target_xy`` (m, world;
         the step's planned height and orientation). From ``t_now`` each of its six coordinates follows
         one quintic from its current value, rate and second rate to the new foothold at rest, so the
         foot stays C^2 and takes the short way down instead of the rest of its planned path. The
         step's foothold moves there, with the stance and the VRP on it and the foot's next swing
         (which starts from it); the single support ends at ``t_land`` and every later phase moves
-        with it; the DCM/CoM are re-anchored at ``t_now`` as by :meth:`replan`. Later foothold offsets
+        with it; the DCM/CoM are re-anchored at ``t_now`` as by :meth:`replan`, or, with ``anchor`` =
+        (CoM, DCM) (m, world; the measured state), at that state: the horizontal reference then starts from
+        where the robot is instead of where it should have been (a capture step). Later foothold offsets
         and re-timings leave this step alone. Returns False (and changes nothing) unless a swing is in
         the air at ``t_now``, not cut already, and ``t_now < t_land`` is before its planned touchdown.
         Not in the paper; an early-touchdown reflex (docs/planning.md)."""
@@ -605,6 +619,15 @@ class WalkingReference:
         if not np.all(np.isfinite(xy)):
             raise ValueError(
                 f"WalkingReference.cut_swing.target_xy = {target_xy!r}: must be a finite (x, y), m")
+        state = None
+        if anchor is not None:
+            try:
+                state = tuple(np.asarray(a, dtype=float).reshape(3) for a in anchor)
+            except (TypeError, ValueError):
+                state = (np.full(3, np.nan),)
+            if len(state) != 2 or not all(np.all(np.isfinite(a)) for a in state):
+                raise ValueError(f"WalkingReference.cut_swing.anchor = {anchor!r}: must be a (CoM, DCM) pair "
+                                 "of finite 3-vectors, m")
         sched = self.schedule
         k = next((k for k in range(self._n) if sched.starts[1 + 2 * k] <= t_now < sched.ends[1 + 2 * k]),
                  None)
@@ -634,9 +657,27 @@ class WalkingReference:
         self._set_stance_vrp()
         self._ss[k] = t_land - lo
         self._set_schedule()
-        self._reanchor(t_now)
+        self._reanchor(t_now, state)
         self.revision += 1
         return True
+
+    def capture_foothold(self, t_now: float, t_land: float, anchor: tuple[Sequence[float], Sequence[float]],
+                         target_xy: Sequence[float]) -> np.ndarray:
+        """Where :meth:`cut_swing` with this ``anchor`` (measured CoM, DCM) should put the swing foot down
+        at ``t_land`` so that the new plan needs no anchor waypoint: its own DCM at ``t_now`` is the
+        measured one, and the VRP stays nominal (on the feet). The waypoint is affine in the foothold and
+        each axis is independent, so two trial cuts (on copies, from ``target_xy`` and 0.1 m beside it)
+        give it. Returns the world xy, m; ``target_xy`` itself if the swing cannot be cut. Not in the
+        paper: the capture point of the DCM plan with the early touchdown."""
+        xy = np.asarray(target_xy, dtype=float).reshape(2)
+        h = []
+        for trial in (xy, xy + 0.1):
+            ref = copy.deepcopy(self)
+            if not ref.cut_swing(t_now, t_land, trial, anchor):
+                return xy.copy()
+            h.append(ref.anchor_waypoint[:2])
+        slope = (h[1] - h[0]) / 0.1
+        return xy - h[0] / np.where(np.abs(slope) > 1e-9, slope, np.inf)
 
     def relocate_stance_foot(self, t_now: float, foot: int, pose: FootPose) -> bool:
         """Move the current stance of ``foot`` to its measured ``pose``: the rest of the stance and
