@@ -81,3 +81,31 @@ def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys, tmp_path):
     assert iio.imread(png).shape == (400, 800, 3)
     assert retime_cost.main(["--terrains", "ice"]) == 2
     assert "valid" in capsys.readouterr().err
+
+
+def test_fall_trace_onset_is_the_last_rise_through_10_deg():
+    from eval.fall_trace import onset_summary
+
+    n = 6
+    tr = {"t": [0.1 * i for i in range(n)], "torso_tilt_deg": [2.0, 12.0, 8.0, 11.0, 25.0, 46.0],
+          "dcm_err_cm": [[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [3.0, 4.0], [6.0, 8.0], [0.0, 9.0]],
+          "fz_N": [[700.0, 10.0]] * n, "sole_tilt_deg": [[float(i), 0.0] for i in range(n)]}
+    out = onset_summary(tr, [{"t": 0.05}, {"t": 0.25}])
+    assert out["tilt_onset_s"] == pytest.approx(0.3)
+    assert out["dcm_err_at_onset_cm"] == 5.0 and out["stance_tilt_at_onset_deg"] == 3.0
+    assert out["since_push_at_onset_s"] == pytest.approx(0.05)
+    assert out["dcm_err_at_30deg_cm"] == 9.0  # the first sample past 30 deg
+    tr["torso_tilt_deg"][-1] = 5.0
+    assert onset_summary(tr, []) == {"tilt_onset_s": None}  # upright at the end: no onset
+
+
+def test_fall_trace_records_every_env_step(capsys, tmp_path):
+    from eval import fall_trace
+
+    ep = fall_trace.trace_episode({"seed": 0, "t_from": 0.5, "seconds": 1.0})
+    tr = ep["trace"]
+    assert tr["t"][0] >= 0.5 and tr["t"][-1] == pytest.approx(1.0)
+    assert {len(v) for v in tr.values()} == {len(tr["t"])}
+    assert all(len(c) == 2 for c in tr["cop_cm"]) and not ep["fell"]
+    assert fall_trace.main(["--seeds", "0", "--seconds", "-1"]) == 2
+    assert "--seconds > 0 s" in capsys.readouterr().err

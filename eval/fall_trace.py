@@ -1,0 +1,193 @@
+"""How the challenge course's falls develop: a trace of zero-action episodes, env step by env step.
+
+    python -m eval.fall_trace --seeds 124 125 [--from 8.9] [--seconds S] [--workers 2] [--json OUT]
+        [--png OUT]
+
+Each seed is one ``toro_gym/WalkMixed-v0`` episode with the zero action (the baseline). Every env step
+(0.02 s) records the planned contact, the horizontal DCM error ``xi - xi_ref`` (the env's estimate, cm),
+the torso's tilt from the vertical, each sole's tilt (deg), its normal force (N, the F/T sensor) and its
+CoP relative to the sole centre (cm, world x/y; None below 5 % of the weight). The summary of an
+episode that fell: ``tilt_onset_s``, the last time the torso tilt rose through ``ONSET_DEG`` before the
+fall; at that time the DCM error (``dcm_err_at_onset_cm``), the tilt of the sole carrying more weight
+(``stance_tilt_at_onset_deg``) and the time since the last push began (``since_push_at_onset_s``); and
+``dcm_err_at_30deg_cm`` when the torso first passed 30 deg. ``summary`` lists the medians over the falls.
+``--json`` keeps the trace from ``--from`` on (s; printed: everything but the traces); ``--png`` plots
+the first seed's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eval._io import emit_json, map_episodes
+from toro_gym.constants import TOTAL_MASS
+from toro_gym.metrics import tilt_deg
+
+ENV_ID = "toro_gym/WalkMixed-v0"
+ONSET_DEG = 10.0
+"""Torso tilt, deg, whose last upward crossing before a fall is the fall's onset."""
+LOADED_FZ = 0.05 * TOTAL_MASS * 9.81
+"""Normal force, N, below which a sole's CoP is not reported."""
+
+
+def _sole_tilt(R: np.ndarray) -> float:
+    return tilt_deg(float(R[8]))
+
+
+def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
+    """One episode: ``task`` = {"seed", "t_from", "seconds" (None: the id's 20 s)}; see the module
+    docstring."""
+    import gymnasium as gym
+
+    import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
+    from toro_gym.envs.vector import make_kwargs
+
+    kw = {} if task.get("seconds") is None else {"episode_seconds": task["seconds"]}
+    env = gym.make(ENV_ID, **make_kwargs(kw))
+    u = env.unwrapped
+    _, info = env.reset(seed=task["seed"])
+    loop = u.loop
+    d = loop.data
+    keys = ("t", "contact", "dcm_err_cm", "torso_tilt_deg", "sole_tilt_deg", "fz_N", "cop_cm")
+    tr: dict[str, list] = {k: [] for k in keys}
+    action = np.zeros(env.action_space.shape)
+    done = terminated = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        w = loop.ft_wrench
+        tr["t"].append(round(loop.t, 4))
+        tr["contact"].append([bool(c) for c in loop.sample.contact])
+        tr["dcm_err_cm"].append((100.0 * (info["dcm"] - info["dcm_ref"])[:2]).round(2).tolist())
+        tr["torso_tilt_deg"].append(round(tilt_deg(float(d.xmat[loop.torso_id][8])), 2))
+        tr["sole_tilt_deg"].append([round(_sole_tilt(d.site_xmat[s]), 2) for s in loop.sole_site_ids])
+        tr["fz_N"].append(w[:, 2].round(1).tolist())
+        # torque at the sole centre of a force through r (world): tau_x = r_y F_z, tau_y = -r_x F_z
+        tr["cop_cm"].append([[round(-100.0 * w[f, 4] / w[f, 2], 2), round(100.0 * w[f, 3] / w[f, 2], 2)]
+                             if w[f, 2] > LOADED_FZ else None for f in (0, 1)])
+    x = float(d.subtree_com[loop.pelvis_id][0])
+    patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
+    pushes = [{"t": round(p.t, 3), "force_N": [round(f, 1) for f in p.force]} for p in loop.cfg.pushes
+              if p.t <= loop.t]
+    env.close()
+    out: dict[str, Any] = {"seed": task["seed"], "fell": bool(terminated),
+                           "termination_reason": info["termination_reason"], "t_end": round(loop.t, 3),
+                           "patch": patch, "pushes": pushes}
+    out.update(onset_summary(tr, pushes) if terminated else {})
+    i0 = int(np.searchsorted(tr["t"], task["t_from"]))
+    out["trace"] = {k: v[i0:] for k, v in tr.items()}
+    return out
+
+
+def onset_summary(tr: dict[str, list], pushes: list[dict]) -> dict[str, Any]:
+    """The fall's onset figures (module docstring) from a whole trace."""
+    tilt = np.asarray(tr["torso_tilt_deg"])
+    above = tilt >= ONSET_DEG
+    if not above[-1]:
+        return {"tilt_onset_s": None}
+    below = np.flatnonzero(~above)
+    i = int(below[-1]) + 1 if len(below) else 0
+    t = tr["t"][i]
+    fz = tr["fz_N"][i]
+    stance = int(np.argmax(fz))
+    last = [p["t"] for p in pushes if p["t"] <= t]
+    j = int(np.argmax(tilt >= 30.0)) if np.any(tilt >= 30.0) else len(tilt) - 1
+    return {"tilt_onset_s": t,
+            "dcm_err_at_onset_cm": round(math.hypot(*tr["dcm_err_cm"][i]), 2),
+            "stance_tilt_at_onset_deg": tr["sole_tilt_deg"][i][stance],
+            "since_push_at_onset_s": round(t - last[-1], 3) if last else None,
+            "dcm_err_at_30deg_cm": round(math.hypot(*tr["dcm_err_cm"][j]), 2)}
+
+
+def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Medians of the onset figures over the episodes that fell with an onset."""
+    falls = [e for e in episodes if e["fell"] and e.get("tilt_onset_s") is not None]
+    keys = ("dcm_err_at_onset_cm", "stance_tilt_at_onset_deg", "since_push_at_onset_s", "dcm_err_at_30deg_cm")
+    med = {}
+    for k in keys:
+        vals = [e[k] for e in falls if e.get(k) is not None]
+        med[f"{k}_median"] = round(float(np.median(vals)), 2) if vals else None
+    return {"episodes": len(episodes), "falls": sum(e["fell"] for e in episodes),
+            "falls_with_onset": len(falls), **med}
+
+
+def plot(ep: dict[str, Any], path: Path) -> None:
+    """Torso and sole tilts, the DCM error and the normal forces against time, pushes shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = ep["trace"]
+    t = np.asarray(tr["t"])
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    ax[0].plot(t, tr["torso_tilt_deg"], "k", label="torso")
+    sole = np.asarray(tr["sole_tilt_deg"])
+    ax[0].plot(t, sole[:, 0], "b", label="left sole")
+    ax[0].plot(t, sole[:, 1], "r", label="right sole")
+    ax[0].set_ylabel("tilt [deg]")
+    err = np.asarray(tr["dcm_err_cm"])
+    ax[1].plot(t, err[:, 0], "g", label="x")
+    ax[1].plot(t, err[:, 1], "m", label="y")
+    ax[1].set_ylabel("DCM error [cm]")
+    fz = np.asarray(tr["fz_N"])
+    ax[2].plot(t, fz[:, 0], "b", label="left")
+    ax[2].plot(t, fz[:, 1], "r", label="right")
+    ax[2].set_ylabel("normal force [N]")
+    ax[2].set_xlabel("time [s]")
+    for a in ax:
+        for p in ep["pushes"]:
+            a.axvspan(p["t"], p["t"] + 0.2, color="orange", alpha=0.3)
+        if ep.get("tilt_onset_s") is not None:
+            a.axvline(ep["tilt_onset_s"], color="k", ls=":")
+        a.set_xlim(t[0], t[-1])
+        a.legend(loc="upper left", fontsize=8)
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{ENV_ID} seed {ep['seed']}, zero action: {'fell' if ep['fell'] else 'walked'} at "
+                 f"{ep['t_end']:.2f} s on {ep['patch']} (pushes shaded, onset dotted)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval.fall_trace", description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", required=True, help="episode seeds (reset(seed=...))")
+    p.add_argument("--from", dest="t_from", type=float, default=0.0, help="keep the trace from this time, s")
+    p.add_argument("--seconds", type=float, default=None, help="simulated time per episode (default: 20 s)")
+    p.add_argument("--workers", type=int, default=2, help="episode processes (spawned)")
+    p.add_argument("--json", type=Path, default=None, help="write the JSON here too")
+    p.add_argument("--png", type=Path, default=None, help="plot the first seed's trace here")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.t_from < 0 or args.workers < 1 or min(args.seeds) < 0 or (args.seconds is not None
+                                                                      and not args.seconds > 0):
+        print("error: fall_trace: --from must be >= 0 s, --seconds > 0 s, --workers >= 1 and the seeds >= 0",
+              file=sys.stderr)
+        return 2
+    tasks = [{"seed": s, "t_from": args.t_from, "seconds": args.seconds} for s in args.seeds]
+    episodes = map_episodes(trace_episode, tasks, args.workers)
+    if args.png is not None:
+        plot(episodes[0], args.png)
+    result = {"summary": summarize(episodes), "episodes": episodes}
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result) + "\n")
+    emit_json({"summary": result["summary"],  # printed without the traces
+               "episodes": [{k: v for k, v in e.items() if k != "trace"} for e in episodes]}, None)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
