@@ -31,7 +31,9 @@ def planning_figures(
     """Medians in microseconds: ``plan_20_steps_us``, ``sample_us``, ``replan_us`` (timing),
     ``replan_offset_us`` (timing and a foothold offset of up to 5 cm, as a policy's action sets),
     ``replan_retime_us`` (timing with ``retime_current`` in single support: the swing in the air
-    re-timed too) and ``sample_retimed_swing_us`` (a sample inside a re-timed swing)."""
+    re-timed too), ``sample_retimed_swing_us`` (a sample inside a re-timed swing) and
+    ``capture_foothold_us`` (``capture_foothold`` for a cut 0.25 s ahead, anchored 3 cm off the DCM: two
+    trial cuts on copies)."""
     cfg = GaitConfig(n_steps=20)
     _reference(cfg)  # warm-up (imports, caches)
     plan = []
@@ -71,6 +73,15 @@ def planning_figures(
             t0 = time.perf_counter_ns()
             r.sample(t, out)
             retimed_sample.append(time.perf_counter_ns() - t0)
+    capture = []
+    for r in [_reference(cfg) for _ in range(max(1, n_replan // 4))]:
+        lo, td, k = r.single_support_intervals()[int(rng.integers(0, cfg.n_steps))]
+        t_now = float(rng.uniform(lo, td - 0.3))
+        s = r.sample(t_now)
+        anchor = (s.com_pos, s.dcm + np.array([0.0, 0.03, 0.0]))
+        t0 = time.perf_counter_ns()
+        r.capture_foothold(t_now, t_now + 0.25, anchor, r.footsteps[k].pose.pos[:2])
+        capture.append(time.perf_counter_ns() - t0)
     return {
         "plan_20_steps_us": float(np.median(plan)) * 1e-3,
         "sample_us": float(np.median(sample)) * 1e-3,
@@ -78,6 +89,7 @@ def planning_figures(
         "replan_offset_us": float(np.median(replan[True])) * 1e-3,
         "replan_retime_us": float(np.median(retime)) * 1e-3,
         "sample_retimed_swing_us": float(np.median(retimed_sample)) * 1e-3,
+        "capture_foothold_us": float(np.median(capture)) * 1e-3,
     }
 
 

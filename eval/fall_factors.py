@@ -121,6 +121,13 @@ VARIANTS: dict[str, Variant] = {
     "waist_gains_x0.5": Variant("waist stiffness and damping halved",
                                 config={"wbc.k_waist": (300.0, 300.0, 150.0),
                                         "wbc.d_waist": (30.0, 30.0, 15.0)}),
+    "waist_gains_x2": Variant("waist stiffness and damping doubled",
+                              config={"wbc.k_waist": (1200.0, 1200.0, 600.0),
+                                      "wbc.d_waist": (120.0, 120.0, 60.0)}),
+    "stance_damping_0": Variant("no stance-foot stabilization (damping 0 instead of 300 N s/m, 15 N m s/rad)",
+                                config={"wbc.stabilization": False}),
+    "cop_margin_0": Variant("contact QP CoP margin 0 instead of 1 cm (the whole sole)",
+                            config={"wbc.qp.cop_margin": 0.0}),
     "torque_priority_x10": Variant("contact-QP weight of the CoM wrench's torque rows 1e4 instead of 1e3",
                                    config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
     "torque_priority_k1_wide": Variant("torque_priority_x10 and dcm_foothold_k1_wide: the torso held "

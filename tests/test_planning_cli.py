@@ -115,7 +115,7 @@ def test_cli_runs_as_a_module(tmp_path):
 def test_benchmark_functions_return_their_keys():
     fig = bench_planning.planning_figures(n_plan=2, n_sample=20, n_replan=2)
     assert set(fig) == {"plan_20_steps_us", "sample_us", "replan_us", "replan_offset_us", "replan_retime_us",
-                        "sample_retimed_swing_us"}
+                        "sample_retimed_swing_us", "capture_foothold_us"}
     assert all(v > 0 for v in fig.values())
     cont = bench_planning.replan_continuity(n=6)
     assert cont["jump_com_acc"] < 1e-9 and cont["jump_com_vel"] < 1e-9 and cont["jump_foot_pos"] < 1e-9
