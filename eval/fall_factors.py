@@ -83,11 +83,15 @@ class Variant:
     """Put the swing foot down within ``CUT_LANDING_S`` (``WalkingReference.cut_swing``, the short way
     down) once the DCM error towards it (:func:`inward_error`) exceeds this, m, at most once per swing
     (:func:`cut_swing_target`); 0 = off. A call on the planner, not an action of the env."""
+    cut_sole_tilt_deg: float = 0.0
+    """Cut the swing (as ``cut_swing_error`` does) once the stance sole's z axis tilts more than this
+    from the world vertical, deg, instead of on the DCM error (sloped ground counts as well as a sole
+    sinking at its edge); 0 = off."""
     cut_capture: bool = False
-    """With ``cut_swing_error``: a capture step. The reference restarts from the measured CoM and DCM
-    (``cut_swing``'s ``anchor``) and the foot lands where that plan needs no VRP transient
-    (``WalkingReference.capture_foothold``), sideways no closer than ``MIN_SOLE_GAP`` to the stance
-    foot's sole (:func:`capture_target`); else the plain cut (:func:`cut_swing_target`)."""
+    """With ``cut_swing_error`` or ``cut_sole_tilt_deg``: a capture step. The reference restarts from
+    the measured CoM and DCM (``cut_swing``'s ``anchor``) and the foot lands where that plan needs no
+    new VRP transient (``WalkingReference.capture_foothold``), sideways no closer than ``MIN_SOLE_GAP``
+    to the stance foot's sole (:func:`capture_target`); else the plain cut (:func:`cut_swing_target`)."""
     tilt_reflex_deg: float = 0.0
     """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
@@ -179,6 +183,9 @@ VARIANTS: dict[str, Variant] = {
                            "apart at least)", cut_swing_error=0.02, cut_capture=True),
     "capture_cut_4cm": Variant("capture_cut once the DCM error towards the swing foot exceeds 4 cm",
                                cut_swing_error=0.04, cut_capture=True),
+    "capture_cut_sole_5": Variant("a capture step (as capture_cut) once the stance sole tilts more than "
+                                  "5 deg", cut_sole_tilt_deg=5.0, cut_capture=True),
+    "capture_cut_sole_8": Variant("the same beyond 8 deg", cut_sole_tilt_deg=8.0, cut_capture=True),
     "capture_cut_4cm_k1_wide": Variant("capture_cut_4cm with the DCM foothold rule (K = 1, ranges 0.2 m / "
                                        "0.06 m)", env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.04,
                                        cut_capture=True),
@@ -356,12 +363,17 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         if v.dcm_timing_scale and (single or not v.inward_timing):
             rule_err = np.array([max(0.0, towards), 0.0]) if v.inward_timing else err
             ask = dcm_timing_action(rule_err, v.dcm_timing_scale, v.dcm_timing_deadzone)
-        if v.cut_swing_error:
+        if v.cut_swing_error or v.cut_sole_tilt_deg:
             ref = loop.reference
             k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S),
                      None)
-            if k is not None and k not in cut and towards > v.cut_swing_error:
-                step = ref.footsteps[k]
+            step = ref.footsteps[k] if k is not None else None
+            if v.cut_sole_tilt_deg and step is not None:
+                sole = loop.data.site_xmat[loop.sole_site_ids[1 - step.foot]]
+                trigger = tilt_deg(float(sole[8])) > v.cut_sole_tilt_deg
+            else:
+                trigger = towards > v.cut_swing_error
+            if step is not None and k not in cut and trigger:
                 anchor = None
                 if v.cut_capture:
                     anchor = (info["com_pos"], info["dcm"])

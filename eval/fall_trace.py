@@ -6,11 +6,14 @@
 Each seed is one ``toro_gym/WalkMixed-v0`` episode with the zero action (the baseline). Every env step
 (0.02 s) records the planned contact, the horizontal DCM error ``xi - xi_ref`` (the env's estimate, cm),
 the torso's tilt from the vertical, each sole's tilt (deg), its normal force (N, the F/T sensor) and its
-CoP relative to the sole centre (cm, world x/y; None below 5 % of the weight). The summary of an
+CoP on the sole (cm, in the sole's frame: x forward, y left, from its centre; None below 5 % of the
+weight), which shows the edge carrying the load (the sole is 11 cm from its centre to the toe and 6 cm to
+its sides). The summary of an
 episode that fell: ``tilt_onset_s``, the last time the torso tilt rose through ``ONSET_DEG`` before the
 fall; at that time the DCM error (``dcm_err_at_onset_cm``), the tilt of the sole carrying more weight
 (``stance_tilt_at_onset_deg``) and the time since the last push began (``since_push_at_onset_s``); and
-``dcm_err_at_30deg_cm`` when the torso first passed 30 deg. ``summary`` lists the medians over the falls.
+``dcm_err_at_30deg_cm`` when the torso first passed 30 deg after the onset. ``summary`` lists the
+medians over the falls.
 ``--json`` keeps the trace from ``--from`` on (s; printed: everything but the traces); ``--png`` plots
 the first seed's.
 """
@@ -41,6 +44,14 @@ def _sole_tilt(R: np.ndarray) -> float:
     return tilt_deg(float(R[8]))
 
 
+def sole_cop_cm(wrench: np.ndarray, R: np.ndarray) -> list[float]:
+    """CoP on the sole, cm, in the sole frame (``R``: its world orientation) from the ground reaction
+    ``wrench`` = (F, tau) at the sole centre, world: a force through r on the sole plane has
+    tau_x = r_y F_z and tau_y = -r_x F_z there."""
+    f, tau = R.T @ wrench[:3], R.T @ wrench[3:]
+    return [round(-100.0 * tau[1] / f[2], 2), round(100.0 * tau[0] / f[2], 2)]
+
+
 def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``task`` = {"seed", "t_from", "seconds" (None: the id's 20 s)}; see the module
     docstring."""
@@ -69,9 +80,8 @@ def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
         tr["torso_tilt_deg"].append(round(tilt_deg(float(d.xmat[loop.torso_id][8])), 2))
         tr["sole_tilt_deg"].append([round(_sole_tilt(d.site_xmat[s]), 2) for s in loop.sole_site_ids])
         tr["fz_N"].append(w[:, 2].round(1).tolist())
-        # torque at the sole centre of a force through r (world): tau_x = r_y F_z, tau_y = -r_x F_z
-        tr["cop_cm"].append([[round(-100.0 * w[f, 4] / w[f, 2], 2), round(100.0 * w[f, 3] / w[f, 2], 2)]
-                             if w[f, 2] > LOADED_FZ else None for f in (0, 1)])
+        tr["cop_cm"].append([sole_cop_cm(w[f], d.site_xmat[s].reshape(3, 3)) if w[f, 2] > LOADED_FZ else None
+                             for f, s in enumerate(loop.sole_site_ids)])
     x = float(d.subtree_com[loop.pelvis_id][0])
     patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
     pushes = [{"t": round(p.t, 3), "force_N": [round(f, 1) for f in p.force]} for p in loop.cfg.pushes
@@ -98,7 +108,8 @@ def onset_summary(tr: dict[str, list], pushes: list[dict]) -> dict[str, Any]:
     fz = tr["fz_N"][i]
     stance = int(np.argmax(fz))
     last = [p["t"] for p in pushes if p["t"] <= t]
-    j = int(np.argmax(tilt >= 30.0)) if np.any(tilt >= 30.0) else len(tilt) - 1
+    past = np.flatnonzero(tilt[i:] >= 30.0)
+    j = i + int(past[0]) if len(past) else len(tilt) - 1  # the first sample past 30 deg after the onset
     return {"tilt_onset_s": t,
             "dcm_err_at_onset_cm": round(math.hypot(*tr["dcm_err_cm"][i]), 2),
             "stance_tilt_at_onset_deg": tr["sole_tilt_deg"][i][stance],
@@ -127,6 +138,9 @@ def plot(ep: dict[str, Any], path: Path) -> None:
 
     tr = ep["trace"]
     t = np.asarray(tr["t"])
+    if len(t) == 0:
+        raise ValueError(f"fall_trace: seed {ep['seed']} ended at {ep['t_end']} s, before --from: "
+                         "nothing to plot")
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     ax[0].plot(t, tr["torso_tilt_deg"], "k", label="torso")
     sole = np.asarray(tr["sole_tilt_deg"])
@@ -179,7 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [{"seed": s, "t_from": args.t_from, "seconds": args.seconds} for s in args.seeds]
     episodes = map_episodes(trace_episode, tasks, args.workers)
     if args.png is not None:
-        plot(episodes[0], args.png)
+        try:
+            plot(episodes[0], args.png)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     result = {"summary": summarize(episodes), "episodes": episodes}
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

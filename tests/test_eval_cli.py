@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from eval import rollout
@@ -95,8 +96,30 @@ def test_fall_trace_onset_is_the_last_rise_through_10_deg():
     assert out["dcm_err_at_onset_cm"] == 5.0 and out["stance_tilt_at_onset_deg"] == 3.0
     assert out["since_push_at_onset_s"] == pytest.approx(0.05)
     assert out["dcm_err_at_30deg_cm"] == 9.0  # the first sample past 30 deg
+    # an earlier lean past 30 deg that recovered is not the fall's; the stance is the loaded foot
+    tr["torso_tilt_deg"][1] = 35.0
+    tr["fz_N"] = [[10.0, 700.0]] * n
+    tr["sole_tilt_deg"] = [[0.0, float(i)] for i in range(n)]
+    out = onset_summary(tr, [])
+    assert out["dcm_err_at_30deg_cm"] == 9.0 and out["stance_tilt_at_onset_deg"] == 3.0
+    assert out["since_push_at_onset_s"] is None
     tr["torso_tilt_deg"][-1] = 5.0
     assert onset_summary(tr, []) == {"tilt_onset_s": None}  # upright at the end: no onset
+
+
+def test_fall_trace_cop_is_where_the_force_meets_the_tilted_sole():
+    """A force through a known point of a tilted sole: its wrench at the sole centre (world) gives the
+    point back, in the sole frame."""
+    from scipy.spatial.transform import Rotation
+
+    from eval.fall_trace import sole_cop_cm
+
+    R = Rotation.from_euler("xyz", [20.0, -10.0, 35.0], degrees=True).as_matrix()
+    r_sole = np.array([0.07, -0.04, 0.0])
+    F = np.array([30.0, -20.0, 700.0])
+    r = R @ r_sole
+    wrench = np.concatenate([F, np.cross(r, F)])
+    np.testing.assert_allclose(sole_cop_cm(wrench, R), 100.0 * r_sole[:2], atol=0.01)
 
 
 def test_fall_trace_records_every_env_step(capsys, tmp_path):
@@ -109,3 +132,6 @@ def test_fall_trace_records_every_env_step(capsys, tmp_path):
     assert all(len(c) == 2 for c in tr["cop_cm"]) and not ep["fell"]
     assert fall_trace.main(["--seeds", "0", "--seconds", "-1"]) == 2
     assert "--seconds > 0 s" in capsys.readouterr().err
+    png = tmp_path / "trace.png"
+    assert fall_trace.main(["--seeds", "0", "--seconds", "0.2", "--from", "1", "--png", str(png)]) == 2
+    assert "before --from" in capsys.readouterr().err and not png.exists()

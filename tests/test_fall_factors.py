@@ -64,7 +64,8 @@ def test_every_variant_is_a_valid_change():
         WalkEnv(terrain="mixed", **v.env)  # the env validates its keyword arguments
         assert v.dcm_foothold_gain > 0 or not v.dcm_foothold_predict, name
         assert v.dcm_timing_scale >= 0.0 and v.dcm_timing_deadzone >= 0.0, name
-        assert v.tilt_reflex_deg >= 0.0, name
+        assert v.tilt_reflex_deg >= 0.0 and v.cut_sole_tilt_deg >= 0.0 and v.cut_swing_error >= 0.0, name
+        assert not v.cut_capture or v.cut_swing_error > 0 or v.cut_sole_tilt_deg > 0, name  # has a trigger
     assert VARIANTS["baseline"] == fall_factors.Variant(VARIANTS["baseline"].doc)
     a = fall_factors.constant_action(VARIANTS["w_cop_x10"], ACTION_NAMES)
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0
@@ -140,6 +141,8 @@ def test_capture_target_keeps_the_soles_apart_and_is_mirror_symmetric(x, y, stan
     assert left[1] == (y if y - stance_y >= gap else pytest.approx(stance_y + gap))
     right = capture_target(np.array([x, -y]), -stance_y, RIGHT)
     np.testing.assert_allclose(right, [x, -left[1]], atol=1e-12)
+    # the soles' facing edges (half a width from each centre) are at least the gap apart, on the left
+    assert (left[1] - FOOT_WIDTH / 2) - (stance_y + FOOT_WIDTH / 2) >= MIN_SOLE_GAP - 1e-12
 
 
 _SUPPORTS = st.sampled_from([(True, False), (False, True), (True, True)])

@@ -642,32 +642,43 @@ def test_cut_swing_anchored_at_a_measured_state_starts_there(ref: WalkingReferen
 
 
 @SETTINGS
-@given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.05, 0.6),
-       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)))
-def test_capture_foothold_needs_no_vrp_transient(ref: WalkingReference, which, frac, dxi) -> None:
-    """A cut at ``capture_foothold``, anchored at a measured DCM off the reference's, needs no anchor
-    waypoint: the VRP stays the nominal one (on the feet) from t_now on, the DCM starts at the measured
-    one, and a foothold 1 cm beside it would need a waypoint."""
+@given(references(min_steps=2), st.floats(0.0, 1.0), st.floats(0.05, 1.0),
+       st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)),
+       st.tuples(st.floats(-0.02, 0.02), st.floats(-0.02, 0.02)), st.booleans())
+def test_capture_foothold_needs_no_vrp_transient(ref: WalkingReference, which, frac, dxi, dx,
+                                                 replanned) -> None:
+    """A cut at ``capture_foothold``, anchored at a measured CoM and DCM off the reference's, needs no
+    anchor waypoint: the DCM starts at the measured one and, on a fresh plan, the VRP is the nominal one
+    (on the feet) from t_now to the final double support; a foothold 1 cm beside it would need a
+    waypoint. After an earlier foothold replan (its waypoint still fading out) the new waypoint is zero
+    too. The query leaves the reference unchanged; a swing that cannot be cut gets its planned foothold."""
     swings = ref.single_support_intervals()
     k = min(len(swings) - 1, int(which * len(swings)))
     lo, td, _ = swings[k]
     t_now = lo + frac * (td - lo)
+    if replanned:
+        ref.replan(max(0.01, t_now - 0.3), step_offset=(0.03, -0.02))
     t_land = min(td - 1e-3, t_now + 0.25)
     s = ref.sample(t_now).copy()
-    anchor = (s.com_pos, s.dcm + np.array([*dxi, 0.0]))
+    anchor = (s.com_pos + np.array([*dx, 0.0]), s.dcm + np.array([*dxi, 0.0]))
     planned = ref.footsteps[k].pose.pos[:2]
+    rev = ref.revision
     xy = ref.capture_foothold(t_now, t_land, anchor, planned)
+    assert ref.revision == rev
+    for name, v in state_jumps(s, ref.sample(t_now)).items():
+        assert v == 0.0, name
     beside = copy.deepcopy(ref)
     if not ref.cut_swing(t_now, t_land, xy, anchor):
         np.testing.assert_array_equal(xy, planned)
         return
     np.testing.assert_allclose(ref.anchor_waypoint, 0.0, atol=1e-9)
     np.testing.assert_allclose(ref.sample(t_now).dcm[:2], anchor[1][:2], atol=1e-9)
-    nt, nv = ref.nominal_vrp_knots
-    times = np.linspace(t_now, ref.schedule.starts[-1], 50)
-    vrp = ref.sample_many(times)["vrp"]
-    for d in range(3):
-        np.testing.assert_allclose(vrp[:, d], np.interp(times, nt, nv[:, d]), atol=1e-9)
+    if not replanned:
+        nt, nv = ref.nominal_vrp_knots
+        times = np.linspace(t_now, ref.schedule.starts[-1], 50)
+        vrp = ref.sample_many(times)["vrp"]
+        for d in range(3):
+            np.testing.assert_allclose(vrp[:, d], np.interp(times, nt, nv[:, d]), atol=1e-9)
     assert beside.cut_swing(t_now, t_land, xy + 0.01, anchor)
     assert np.all(np.abs(beside.anchor_waypoint[:2]) > 1e-4)
 

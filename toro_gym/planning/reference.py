@@ -237,7 +237,8 @@ class WalkingReference:
         self._dcm, _ = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.anchor_waypoint = np.zeros(3)
         """The last re-anchoring's waypoint (:meth:`replan`, :meth:`cut_swing`): the VRP's deviation from
-        the nominal one at ``t_now + tau_r``, m, world; 0 before any."""
+        the nominal one at ``t_now + tau_r`` (less near the plan's end, where ``tau_r`` is shortened),
+        m, world; 0 before any and after a replan at ``t_now <= 0``."""
         self.revision = 0
         """Incremented whenever the reference changes (:meth:`replan`, :meth:`cut_swing`,
         :meth:`relocate_stance_foot`, :meth:`land_early`): samples taken at an older revision are stale."""
@@ -476,6 +477,7 @@ class WalkingReference:
         if t_now <= 0.0:
             x0 = self.com_init
             self._dcm, _ = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
+            self.anchor_waypoint = np.zeros(3)
         else:  # the old DCM trajectory is still in place: anchor the tail at its state
             self._reanchor(t_now)
         self.revision += 1
@@ -665,10 +667,13 @@ class WalkingReference:
                          target_xy: Sequence[float]) -> np.ndarray:
         """Where :meth:`cut_swing` with this ``anchor`` (measured CoM, DCM) should put the swing foot down
         at ``t_land`` so that the new plan needs no anchor waypoint: its own DCM at ``t_now`` is the
-        measured one, and the VRP stays nominal (on the feet). The waypoint is affine in the foothold and
-        each axis is independent, so two trial cuts (on copies, from ``target_xy`` and 0.1 m beside it)
-        give it. Returns the world xy, m; ``target_xy`` itself if the swing cannot be cut. Not in the
-        paper: the capture point of the DCM plan with the early touchdown."""
+        measured one, and the VRP gets no new transient (it is the nominal one, on the feet, up to the
+        final double support's rest waypoint, unless an earlier replan's waypoint is still fading out).
+        The waypoint is affine in the foothold and each axis is independent, so two trial cuts (on
+        copies, from ``target_xy`` and 0.1 m beside it) give it. Returns the world xy, m; ``target_xy``
+        itself if the swing cannot be cut, and its coordinate on an axis where the foothold does not
+        move the waypoint. Not in the paper: the capture point of the DCM plan with the early
+        touchdown."""
         xy = np.asarray(target_xy, dtype=float).reshape(2)
         h = []
         for trial in (xy, xy + 0.1):
