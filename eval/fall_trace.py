@@ -12,8 +12,10 @@ its sides). The summary of an
 episode that fell: ``tilt_onset_s``, the last time the torso tilt rose through ``ONSET_DEG`` before the
 fall; at that time the DCM error (``dcm_err_at_onset_cm``), the tilt of the sole carrying more weight
 (``stance_tilt_at_onset_deg``) and the time since the last push began (``since_push_at_onset_s``); and
-``dcm_err_at_30deg_cm`` when the torso first passed 30 deg after the onset. ``summary`` lists the
-medians over the falls.
+``dcm_err_at_30deg_cm`` when the torso first passed 30 deg after the onset. Every episode also gets
+``stance_tilt_max_deg`` and ``stance_tilt_over_5deg_frac`` (the loaded sole's largest tilt and the
+share of env steps with it beyond 5 deg, before the onset or over the whole episode that walked).
+``summary`` lists the medians over the falls and, under ``walked``, over the rest.
 ``--json`` keeps the trace from ``--from`` on (s; printed: everything but the traces); ``--png`` plots
 the first seed's.
 """
@@ -91,6 +93,7 @@ def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
                            "termination_reason": info["termination_reason"], "t_end": round(loop.t, 3),
                            "patch": patch, "pushes": pushes}
     out.update(onset_summary(tr, pushes) if terminated else {})
+    out.update(stance_tilt_summary(tr, out.get("tilt_onset_s")))
     i0 = int(np.searchsorted(tr["t"], task["t_from"]))
     out["trace"] = {k: v[i0:] for k, v in tr.items()}
     return out
@@ -117,16 +120,38 @@ def onset_summary(tr: dict[str, list], pushes: list[dict]) -> dict[str, Any]:
             "dcm_err_at_30deg_cm": round(math.hypot(*tr["dcm_err_cm"][j]), 2)}
 
 
-def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Medians of the onset figures over the episodes that fell with an onset."""
-    falls = [e for e in episodes if e["fell"] and e.get("tilt_onset_s") is not None]
-    keys = ("dcm_err_at_onset_cm", "stance_tilt_at_onset_deg", "since_push_at_onset_s", "dcm_err_at_30deg_cm")
-    med = {}
+def stance_tilt_summary(tr: dict[str, list], onset: float | None) -> dict[str, float]:
+    """``stance_tilt_max_deg``, the largest tilt of the sole carrying more weight, and
+    ``stance_tilt_over_5deg_frac``, the fraction of env steps with it beyond 5 deg, before ``onset`` (s;
+    None: the whole episode)."""
+    n = len(tr["t"]) if onset is None else int(np.searchsorted(tr["t"], onset))
+    if n == 0:
+        return {"stance_tilt_max_deg": 0.0, "stance_tilt_over_5deg_frac": 0.0}
+    fz, tilt = np.asarray(tr["fz_N"][:n]), np.asarray(tr["sole_tilt_deg"][:n])
+    stance = tilt[np.arange(n), fz.argmax(axis=1)]
+    return {"stance_tilt_max_deg": round(float(stance.max()), 2),
+            "stance_tilt_over_5deg_frac": round(float(np.mean(stance > 5.0)), 3)}
+
+
+def _medians(episodes: list[dict[str, Any]], keys: tuple[str, ...]) -> dict[str, float | None]:
+    out = {}
     for k in keys:
-        vals = [e[k] for e in falls if e.get(k) is not None]
-        med[f"{k}_median"] = round(float(np.median(vals)), 2) if vals else None
+        vals = [e[k] for e in episodes if e.get(k) is not None]
+        out[f"{k}_median"] = round(float(np.median(vals)), 2) if vals else None
+    return out
+
+
+def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Medians of the onset figures over the episodes that fell with an onset, and of the stance-sole
+    tilt figures over those (before the onset) and over the episodes that walked (``walked``)."""
+    falls = [e for e in episodes if e["fell"] and e.get("tilt_onset_s") is not None]
+    walked = [e for e in episodes if not e["fell"]]
+    tilt_keys = ("stance_tilt_max_deg", "stance_tilt_over_5deg_frac")
+    med = _medians(falls, ("dcm_err_at_onset_cm", "stance_tilt_at_onset_deg", "since_push_at_onset_s",
+                           "dcm_err_at_30deg_cm") + tilt_keys)
     return {"episodes": len(episodes), "falls": sum(e["fell"] for e in episodes),
-            "falls_with_onset": len(falls), **med}
+            "falls_with_onset": len(falls), **med, "walked": {"episodes": len(walked),
+                                                              **_medians(walked, tilt_keys)}}
 
 
 def plot(ep: dict[str, Any], path: Path) -> None:

@@ -107,6 +107,22 @@ def test_fall_trace_onset_is_the_last_rise_through_10_deg():
     assert onset_summary(tr, []) == {"tilt_onset_s": None}  # upright at the end: no onset
 
 
+def test_fall_trace_stance_tilt_is_the_loaded_soles_before_the_onset():
+    from eval.fall_trace import stance_tilt_summary, summarize
+
+    tr = {"t": [0.0, 0.1, 0.2, 0.3], "fz_N": [[700.0, 0.0], [0.0, 700.0], [700.0, 0.0], [700.0, 0.0]],
+          "sole_tilt_deg": [[2.0, 30.0], [40.0, 8.0], [6.0, 0.0], [50.0, 0.0]]}
+    assert stance_tilt_summary(tr, 0.3) == {"stance_tilt_max_deg": 8.0, "stance_tilt_over_5deg_frac": 0.667}
+    assert stance_tilt_summary(tr, None)["stance_tilt_max_deg"] == 50.0
+    eps = [{"fell": False, "stance_tilt_max_deg": 20.0, "stance_tilt_over_5deg_frac": 0.1},
+           {"fell": False, "stance_tilt_max_deg": 10.0, "stance_tilt_over_5deg_frac": 0.3},
+           {"fell": True, "tilt_onset_s": 1.0, "stance_tilt_max_deg": 4.0, "stance_tilt_over_5deg_frac": 0.0}]
+    out = summarize(eps)
+    assert out["walked"] == {"episodes": 2, "stance_tilt_max_deg_median": 15.0,
+                             "stance_tilt_over_5deg_frac_median": 0.2}
+    assert out["stance_tilt_max_deg_median"] == 4.0 and out["falls"] == 1
+
+
 def test_fall_trace_cop_is_where_the_force_meets_the_tilted_sole():
     """A force through a known point of a tilted sole: its wrench at the sole centre (world) gives the
     point back, in the sole frame."""
