@@ -20,7 +20,8 @@ The JSON is ``{variant: {...}}`` with ``doc``, ``fall_rate``, ``fall_rate_ci95``
 ``baseline`` on the same seeds: ``only_baseline_fell``, ``only_variant_fell``, ``both_fell`` and the
 exact two-sided sign-test ``p_value`` on the discordant seeds), ``falls_by_push`` (``"<support>/<direction>"``
 of each push at its onset, :func:`push_class`: ``{"pushes", "falls"}``, a push counted as a fall when the
-episode falls before the next push), ``survivor_tilt_max_deg_median`` (the median over the episodes that did
+episode falls before the next push), ``falls_by_impulse`` (the same by the push's impulse,
+:func:`impulse_bin`), ``survivor_tilt_max_deg_median`` (the median over the episodes that did
 not fall of the largest torso tilt, deg, sampled every env step: how close they came to the 45 deg of a
 fall; None if all fell) and ``per_episode``. With the default 24 seeds a change from 12 to 8
 falls is well inside the noise: read ``p_value``, not the difference.
@@ -33,6 +34,7 @@ import dataclasses
 import math
 import sys
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -105,6 +107,8 @@ _QUICK = {"timing_range": 0.5}
 _REFLEX = {**_WIDE, **_QUICK, "retime_swing": True}
 MIN_SOLE_GAP = 0.02
 """Sideways gap kept between the soles by a capture step, m (the env's step_range_y bound keeps the same)."""
+IMPULSE_EDGES_NS = (10.0, 12.0, 14.0)
+"""Bin edges of ``falls_by_impulse``, N s (the course's pushes: 8-16 N s, 40-80 N for 0.2 s)."""
 CUT_LANDING_S = 0.25
 """How soon a cut swing lands, s (``cut_swing_error``)."""
 
@@ -435,6 +439,8 @@ def run(variants: tuple[str, ...], episodes: int, seeds_from: int = 100, seconds
             "episodes": len(eps),
             "falls_by_patch": dict(Counter(e["patch"] for e in eps if e["fell"])),
             "falls_by_push": push_outcomes(eps),
+            "falls_by_impulse": push_outcomes(eps, lambda p: impulse_bin(p["impulse_Ns"]),
+                                              _IMPULSE_ORDER.index),
             "survivor_tilt_max_deg_median": float(np.median(survivor_tilt)) if survivor_tilt else None,
             "paired": {"only_baseline_fell": only_b, "only_variant_fell": only_v,
                        "both_fell": sum(b and f for b, f in zip(base_fell, fell)),
@@ -453,12 +459,29 @@ def push_records(pushes: tuple, classes: list[str], fell: bool, t_end: float) ->
             for i, (p, c) in enumerate(zip(pushes, classes))]
 
 
-def push_outcomes(episodes: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
-    """``{class: {"pushes", "falls"}}`` over the episodes' pushes (classes sorted by name)."""
+def impulse_bin(impulse: float) -> str:
+    """The ``IMPULSE_EDGES_NS`` bin of a push's impulse (N s): ``"10-12"``, or ``"<10"`` / ``">=14"`` at the
+    ends."""
+    edges = IMPULSE_EDGES_NS
+    if impulse < edges[0]:
+        return f"<{edges[0]:g}"
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if impulse < hi:
+            return f"{lo:g}-{hi:g}"
+    return f">={edges[-1]:g}"
+
+
+_IMPULSE_ORDER = [impulse_bin(x) for x in (-math.inf, *IMPULSE_EDGES_NS)]
+
+
+def push_outcomes(episodes: list[dict[str, Any]], key: Callable[[dict], str] = lambda p: p["class"],
+                  order: Callable[[str], Any] | None = None) -> dict[str, dict[str, int]]:
+    """``{key: {"pushes", "falls"}}`` over the episodes' push records (by default the push class,
+    :func:`push_class`), the keys sorted (by ``order`` of each, if given)."""
     pushes = [p for e in episodes for p in e["pushes"]]
-    return {c: {"pushes": sum(p["class"] == c for p in pushes), "falls": sum(p["class"] == c and p["fell"]
-                                                                           for p in pushes)}
-            for c in sorted({p["class"] for p in pushes})}
+    groups = sorted({key(p) for p in pushes}, key=order)
+    return {g: {"pushes": sum(key(p) == g for p in pushes), "falls": sum(key(p) == g and p["fell"]
+                                                                       for p in pushes)} for g in groups}
 
 
 def markdown(result: dict[str, Any], meta: str) -> str:
@@ -481,6 +504,10 @@ def markdown(result: dict[str, Any], meta: str) -> str:
                   "counts for the push):", "", "| push | pushes | falls | falls per push |",
                   "|---|---|---|---|"]
         for c, n in base["falls_by_push"].items():
+            lines.append(f"| {c} | {n['pushes']} | {n['falls']} | {n['falls'] / n['pushes']:.2f} |")
+        lines += ["", "Baseline pushes by impulse:", "",
+                  "| impulse [N s] | pushes | falls | falls per push |", "|---|---|---|---|"]
+        for c, n in base["falls_by_impulse"].items():
             lines.append(f"| {c} | {n['pushes']} | {n['falls']} | {n['falls'] / n['pushes']:.2f} |")
     return "\n".join(lines) + "\n"
 

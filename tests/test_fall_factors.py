@@ -35,6 +35,7 @@ from toro_gym.sim import Push
 
 VARIANT_KEYS = {
     "doc", "fall_rate", "fall_rate_ci95", "falls", "episodes", "falls_by_patch", "falls_by_push", "paired",
+    "falls_by_impulse",
     "survivor_tilt_max_deg_median", "per_episode",
 }
 
@@ -175,6 +176,21 @@ def test_a_fall_counts_for_the_last_push_before_it():
     episodes = [{"pushes": recs}, {"pushes": push_records(pushes, ["single/outward"] * 3, False, 20.0)}]
     assert push_outcomes(episodes) == {"double/lateral": {"pushes": 1, "falls": 0},
                                        "single/outward": {"pushes": 4, "falls": 1}}
+
+
+def test_pushes_are_binned_by_impulse_and_counted():
+    from eval.fall_factors import impulse_bin
+
+    assert [impulse_bin(x) for x in (8.0, 10.0, 11.99, 12.0, 14.0, 16.0)] == \
+        ["<10", "10-12", "10-12", "12-14", ">=14", ">=14"]
+    eps = [{"pushes": [{"class": "single/inward", "impulse_Ns": 15.0, "fell": True},
+                       {"class": "single/inward", "impulse_Ns": 9.0, "fell": False}]},
+           {"pushes": [{"class": "double/lateral", "impulse_Ns": 14.5, "fell": False}]}]
+    assert push_outcomes(eps) == {"double/lateral": {"pushes": 1, "falls": 0},
+                                  "single/inward": {"pushes": 2, "falls": 1}}
+    by_impulse = push_outcomes(eps, lambda p: impulse_bin(p["impulse_Ns"]), fall_factors._IMPULSE_ORDER.index)
+    assert by_impulse == {"<10": {"pushes": 1, "falls": 0}, ">=14": {"pushes": 2, "falls": 1}}
+    assert fall_factors._IMPULSE_ORDER == ["<10", "10-12", "12-14", ">=14"]  # the JSON's order
 
 
 @pytest.mark.parametrize("b, c", [(0, 5), (3, 3), (1, 9), (7, 2), (0, 1)])
