@@ -105,6 +105,8 @@ _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 _QUICK = {"timing_range": 0.5}
 """Single support down to 0.45 s on the course (0.9 s nominal)."""
 _REFLEX = {**_WIDE, **_QUICK, "retime_swing": True}
+_TORQUE_PRIORITY = {"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}
+"""Contact-QP weights of the CoM wrench with its torque rows 10 x the default."""
 MIN_SOLE_GAP = 0.02
 """Sideways gap kept between the soles by a capture step, m (the env's step_range_y bound keeps the same)."""
 IMPULSE_EDGES_NS = (10.0, 12.0, 14.0)
@@ -137,14 +139,13 @@ VARIANTS: dict[str, Variant] = {
     "cop_margin_0": Variant("contact QP CoP margin 0 instead of 1 cm (the whole sole)",
                             config={"wbc.qp.cop_margin": 0.0}),
     "torque_priority_x10": Variant("contact-QP weight of the CoM wrench's torque rows 1e4 instead of 1e3",
-                                   config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
+                                   config=_TORQUE_PRIORITY),
     "torque_priority_k1_wide": Variant("torque_priority_x10 and dcm_foothold_k1_wide: the torso held "
                                        "upright, the DCM error caught by stepping", env=_WIDE,
-                                       dcm_foothold_gain=1.0,
-                                       config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
+                                       dcm_foothold_gain=1.0, config=_TORQUE_PRIORITY),
     "torque_priority_capture_k0.5_wide": Variant("torque_priority_x10 and capture_k0.5_wide", env=_WIDE,
                                                  dcm_foothold_gain=0.5, dcm_foothold_predict=True,
-                                                 config={"wbc.qp.q_c": (1e3, 1e3, 1e3, 1e4, 1e4, 1e4)}),
+                                                 config=_TORQUE_PRIORITY),
     "t_ss_minus30": Variant("single support 30 % shorter (action t_ss = -1)", action={"t_ss": -1.0}),
     "t_ss_plus30": Variant("single support 30 % longer (action t_ss = +1)", action={"t_ss": 1.0}),
     "w_cop_x10": Variant("MPC CoP weight x 10 (action w_cop = +1)", action={"w_cop": 1.0}),
@@ -402,7 +403,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))
     t_end = loop.t
     x = float(loop.data.subtree_com[loop.pelvis_id][0])
-    patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
+    patch = loop.terrain_info.patch_at(x)
     env.close()
     return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
             "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch,
@@ -479,9 +480,9 @@ def push_outcomes(episodes: list[dict[str, Any]], key: Callable[[dict], str] = l
     """``{key: {"pushes", "falls"}}`` over the episodes' push records (by default the push class,
     :func:`push_class`), the keys sorted (by ``order`` of each, if given)."""
     pushes = [p for e in episodes for p in e["pushes"]]
-    groups = sorted({key(p) for p in pushes}, key=order)
-    return {g: {"pushes": sum(key(p) == g for p in pushes), "falls": sum(key(p) == g and p["fell"]
-                                                                       for p in pushes)} for g in groups}
+    n = Counter(key(p) for p in pushes)
+    falls = Counter(key(p) for p in pushes if p["fell"])
+    return {g: {"pushes": n[g], "falls": falls[g]} for g in sorted(n, key=order)}
 
 
 def markdown(result: dict[str, Any], meta: str) -> str:

@@ -32,18 +32,14 @@ from typing import Any
 import numpy as np
 
 from eval._io import emit_json, map_episodes
-from toro_gym.constants import TOTAL_MASS
+from toro_gym.constants import GRAVITY, TOTAL_MASS
 from toro_gym.metrics import tilt_deg
 
 ENV_ID = "toro_gym/WalkMixed-v0"
 ONSET_DEG = 10.0
 """Torso tilt, deg, whose last upward crossing before a fall is the fall's onset."""
-LOADED_FZ = 0.05 * TOTAL_MASS * 9.81
+LOADED_FZ = 0.05 * TOTAL_MASS * GRAVITY
 """Normal force, N, below which a sole's CoP is not reported."""
-
-
-def _sole_tilt(R: np.ndarray) -> float:
-    return tilt_deg(float(R[8]))
 
 
 def sole_cop_cm(wrench: np.ndarray, R: np.ndarray) -> list[float]:
@@ -80,12 +76,12 @@ def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
         tr["contact"].append([bool(c) for c in loop.sample.contact])
         tr["dcm_err_cm"].append((100.0 * (info["dcm"] - info["dcm_ref"])[:2]).round(2).tolist())
         tr["torso_tilt_deg"].append(round(tilt_deg(float(d.xmat[loop.torso_id][8])), 2))
-        tr["sole_tilt_deg"].append([round(_sole_tilt(d.site_xmat[s]), 2) for s in loop.sole_site_ids])
+        tr["sole_tilt_deg"].append([round(tilt_deg(float(d.site_xmat[s][8])), 2) for s in loop.sole_site_ids])
         tr["fz_N"].append(w[:, 2].round(1).tolist())
         tr["cop_cm"].append([sole_cop_cm(w[f], d.site_xmat[s].reshape(3, 3)) if w[f, 2] > LOADED_FZ else None
                              for f, s in enumerate(loop.sole_site_ids)])
     x = float(d.subtree_com[loop.pelvis_id][0])
-    patch = next((p.kind for p in loop.terrain_info.patches if p.x_min <= x < p.x_max), "outside")
+    patch = loop.terrain_info.patch_at(x)
     pushes = [{"t": round(p.t, 3), "force_N": [round(f, 1) for f in p.force]} for p in loop.cfg.pushes
               if p.t <= loop.t]
     env.close()

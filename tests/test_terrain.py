@@ -263,6 +263,10 @@ def test_mixed_course_layout(seed):
     assert all(cfg.mixed_patch_min <= p.x_max - p.x_min <= cfg.mixed_patch_max for p in middle)
     assert all(a.x_max == b.x_min for a, b in zip(info.patches, info.patches[1:], strict=False))
     assert middle[0].x_min == cfg.pad_end and middle[-1].x_max - cfg.pad_end >= cfg.length
+    # patch_at: each patch owns [x_min, x_max); before the first and after the last is outside
+    assert [info.patch_at(p.x_min) for p in info.patches] == kinds
+    assert info.patch_at(info.patches[0].x_min - 1e-6) == "outside"
+    assert info.patch_at(info.patches[-1].x_max) == "outside"
 
 
 def test_mixed_order_depends_on_the_seed():

@@ -230,6 +230,10 @@ class TerrainInfo:
     """Names of every terrain geom."""
     _surfaces: tuple[_Surface, ...] = field(repr=False, default=())
 
+    def patch_at(self, x: float) -> str:
+        """Kind of the patch that contains world ``x`` (m), or ``"outside"``."""
+        return next((p.kind for p in self.patches if p.x_min <= x < p.x_max), "outside")
+
     def height_at(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Rest height of the top surface at world (x, y), m (mattresses undeformed). Vectorized."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
