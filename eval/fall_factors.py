@@ -98,6 +98,15 @@ class Variant:
     """Step towards a leaning torso: beyond this tilt (deg) the ``t_ss`` action is -1 and the foothold
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
     below it, the action is zero. 0 = off."""
+    arm_reflex: tuple[float, float] = (0.0, 0.0)
+    """``(K_p, K_d)`` of the arm reflex, N m/rad and N m s/rad; (0, 0) = off. The shoulders' posture
+    references (pitch and roll, both arms) move so that the arms are torqued about the horizontal
+    ``A = K_p theta + K_d omega`` (:func:`arm_reflex_offsets`; ``theta`` the torso's tilt as a rotation
+    vector, ``omega`` its angular velocity, world, true state), the reaction ``-A`` turning the torso
+    back: angular momentum handed to the arms (and their mass moved against the lean) while the feet
+    cannot give the torque. A change of the controller's posture task, not an action of the env."""
+    arm_reflex_deadzone_deg: float = 0.0
+    """Torso tilt below which the arm reflex does nothing, deg; it ramps in up to twice this."""
 
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
@@ -113,6 +122,10 @@ IMPULSE_EDGES_NS = (10.0, 12.0, 14.0)
 """Bin edges of ``falls_by_impulse``, N s (the course's pushes: 8-16 N s, 40-80 N for 0.2 s)."""
 CUT_LANDING_S = 0.25
 """How soon a cut swing lands, s (``cut_swing_error``)."""
+ARM_JOINTS = ("left_shoulder_pitch", "right_shoulder_pitch", "left_shoulder_roll", "right_shoulder_roll")
+"""The posture joints the arm reflex moves."""
+ARM_MAX_OFFSET = 1.5
+"""Largest move of an arm joint's posture reference by the arm reflex, rad (and the joint's range)."""
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -194,6 +207,13 @@ VARIANTS: dict[str, Variant] = {
     "capture_cut_4cm_k1_wide": Variant("capture_cut_4cm with the DCM foothold rule (K = 1, ranges 0.2 m / "
                                        "0.06 m)", env=_WIDE, dcm_foothold_gain=1.0, cut_swing_error=0.04,
                                        cut_capture=True),
+    "arm_reflex": Variant("arm reflex: the shoulders' posture references move to torque the arms about the "
+                          "torso's tilt (K_p 400 N m/rad, K_d 100 N m s/rad), the reaction turning it back",
+                          arm_reflex=(400.0, 100.0)),
+    "arm_reflex_strong": Variant("arm_reflex with K_p 1000 N m/rad, K_d 300 N m s/rad, beyond 3 deg of tilt "
+                                 "(full at 6 deg)", arm_reflex=(1000.0, 300.0), arm_reflex_deadzone_deg=3.0),
+    "arm_reflex_k1_wide": Variant("arm_reflex with the DCM foothold rule (K = 1, ranges 0.2 m / 0.06 m)",
+                                  env=_WIDE, dcm_foothold_gain=1.0, arm_reflex=(400.0, 100.0)),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
                                   "(-1 at 3 cm, retime_swing), footholds nominal",
                                   env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
@@ -297,6 +317,26 @@ def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: fl
     return -1.0, np.clip(com_height * z[:2] / step_range, -1.0, 1.0)
 
 
+def arm_reflex_offsets(torso_z: np.ndarray, omega: np.ndarray, axes: np.ndarray, gains: tuple[float, float],
+                       deadzone_deg: float, k_pose: float) -> np.ndarray:
+    """Posture-reference offsets of the arm joints (rad, clipped to ``ARM_MAX_OFFSET``) that torque them
+    about ``A = K_p theta + K_d omega_xy`` (N m, world): ``theta`` is the torso's tilt as a rotation
+    vector, from its z axis ``torso_z`` (world), ``omega`` its angular velocity (rad/s, world; z
+    ignored), ``axes`` the joints' axes (world, one row each). A joint's share is ``A . axis``, which
+    the posture spring of stiffness ``k_pose`` (N m/rad) gives at an offset of that over ``k_pose``.
+    Below ``deadzone_deg`` of tilt the offsets are zero, rising linearly to full at twice it."""
+    z = np.asarray(torso_z, dtype=float)
+    horizontal = math.hypot(z[0], z[1])
+    tilt = math.atan2(horizontal, z[2])
+    theta = np.array([-z[1], z[0], 0.0]) * (tilt / horizontal if horizontal > 1e-12 else 0.0)
+    kp, kd = gains
+    a = kp * theta + kd * np.array([omega[0], omega[1], 0.0])
+    if deadzone_deg > 0.0:
+        dz = math.radians(deadzone_deg)
+        a *= min(1.0, max(0.0, (tilt - dz) / dz))
+    return np.clip(np.asarray(axes, dtype=float) @ a / k_pose, -ARM_MAX_OFFSET, ARM_MAX_OFFSET)
+
+
 def push_class(force_xy: tuple[float, float], contact: tuple[bool, bool]) -> str:
     """``"<support>/<direction>"`` of a horizontal push (world frame, the course runs along +x) given the
     planned contact (left, right) at its onset: in single support ``forward``, ``backward``, ``outward``
@@ -345,6 +385,12 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     i_tss = u.action_names.index("t_ss")
     _, info = env.reset(seed=task["seed"])
     loop = u.loop
+    if any(v.arm_reflex):
+        m = loop.model
+        arm_jnt = [m.joint(n).id for n in ARM_JOINTS]
+        arm_ref = [list(loop.pose_idx).index(loop.joint_names.index(n)) for n in ARM_JOINTS]
+        arm_q0 = loop.wbc.q_pose_ref[arm_ref].copy()
+        arm_lo, arm_hi = m.jnt_range[arm_jnt].T
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
     cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
@@ -393,6 +439,12 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             torso_z = loop.data.xmat[loop.torso_id][2::3]
             ask, action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
                                                        u.base_config.gait.com_height, u.step_range)
+        if any(v.arm_reflex):
+            d = loop.data
+            offset = arm_reflex_offsets(d.xmat[loop.torso_id][2::3], d.cvel[loop.torso_id][:3],
+                                        d.xaxis[arm_jnt], v.arm_reflex, v.arm_reflex_deadzone_deg,
+                                        u.base_config.wbc.k_pose)
+            loop.wbc.q_pose_ref[arm_ref] = np.clip(arm_q0 + offset, arm_lo, arm_hi)
         if v.dcm_timing_scale or v.tilt_reflex_deg:
             fresh = single and loop.sample.step_index != held_step
             action[i_tss] = latch_timing(float(action[i_tss]), ask if single or fresh else None, fresh)

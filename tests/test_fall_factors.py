@@ -10,12 +10,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
 from scipy.stats import binomtest
 
 from eval import fall_factors
 from eval.fall_factors import (
+    ARM_MAX_OFFSET,
     MIN_SOLE_GAP,
     VARIANTS,
+    arm_reflex_offsets,
     capture_target,
     dcm_foothold_action,
     dcm_timing_action,
@@ -67,6 +70,7 @@ def test_every_variant_is_a_valid_change():
         assert v.dcm_timing_scale >= 0.0 and v.dcm_timing_deadzone >= 0.0, name
         assert v.tilt_reflex_deg >= 0.0 and v.cut_sole_tilt_deg >= 0.0 and v.cut_swing_error >= 0.0, name
         assert not v.cut_capture or v.cut_swing_error > 0 or v.cut_sole_tilt_deg > 0, name  # has a trigger
+        assert min(v.arm_reflex) >= 0.0 and v.arm_reflex_deadzone_deg >= 0.0, name
     assert VARIANTS["baseline"] == fall_factors.Variant(VARIANTS["baseline"].doc)
     a = fall_factors.constant_action(VARIANTS["w_cop_x10"], ACTION_NAMES)
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0
@@ -129,6 +133,36 @@ def test_tilt_reflex_steps_towards_the_lean_beyond_its_threshold(tilt_deg, headi
         np.testing.assert_allclose(foothold * step_range,
                                    np.clip(0.9 * np.sin(th) * np.array([np.cos(ps), np.sin(ps)]),
                                            -step_range, step_range), atol=1e-12)
+
+
+@given(st.floats(0.0, 60.0), st.floats(0.0, 1.0), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0))
+def test_arm_reflex_torques_the_arms_about_the_tilt_axis(tilt_deg, heading, wx, wy):
+    """A torso tilted by ``tilt`` about the horizontal unit axis ``n`` (scipy's rotation, the ground truth):
+    joints along the world x, y, z axes get offsets whose spring torques are ``K_p tilt n + K_d omega_xy``."""
+    n = np.array([np.cos(2 * np.pi * heading), np.sin(2 * np.pi * heading), 0.0])
+    z = Rotation.from_rotvec(np.radians(tilt_deg) * n).apply([0.0, 0.0, 1.0])
+    omega = np.array([wx, wy, 5.0])  # the yaw rate is ignored
+    k_pose = 100.0
+    offset = arm_reflex_offsets(z, omega, np.eye(3), (40.0, 20.0), 0.0, k_pose)
+    expected = 40.0 * np.radians(tilt_deg) * n + 20.0 * np.array([wx, wy, 0.0])
+    np.testing.assert_allclose(offset * k_pose, np.clip(expected, -ARM_MAX_OFFSET * k_pose,
+                                                        ARM_MAX_OFFSET * k_pose), atol=1e-9)
+
+
+def test_arm_reflex_turns_both_arms_the_same_way_and_has_a_ramped_dead_zone():
+    """Leaning right (about +x): the left shoulder roll (axis +x) opens the arm sideways, the mirrored
+    right one (axis -x) brings its arm in; both forward-pitch joints (axis +y) see nothing."""
+    axes = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    def lean(deg, dz=0.0, gains=(400.0, 0.0)):
+        z = Rotation.from_rotvec(np.radians(deg) * np.array([1.0, 0.0, 0.0])).apply([0.0, 0.0, 1.0])
+        return arm_reflex_offsets(z, np.zeros(3), axes, gains, dz, 100.0)
+    pitch_l, pitch_r, roll_l, roll_r = lean(10.0)
+    assert pitch_l == pitch_r == 0.0
+    assert roll_l == pytest.approx(4.0 * np.radians(10.0)) and roll_r == -roll_l
+    assert np.all(lean(2.9, dz=3.0) == 0.0)
+    np.testing.assert_allclose(lean(4.5, dz=3.0), 0.5 * lean(4.5), atol=1e-12)
+    np.testing.assert_allclose(lean(7.0, dz=3.0), lean(7.0), atol=1e-12)
+    assert np.all(np.abs(lean(40.0, gains=(1e4, 0.0))) <= ARM_MAX_OFFSET)
 
 
 @given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-0.3, 0.3))
