@@ -40,6 +40,8 @@ CASES: tuple[tuple[float, float, float | None], ...] = (
     (0.6, -1.0, None), (0.3, 0.0, 0.25), (0.5, 0.0, 0.25), (0.3, 0.0, 0.15),
 )
 """(fraction of the swing, t_ss action, cut_s) of each case; the first is the unchanged swing."""
+FRONT_VIEW = {"azimuth": 180.0, "distance": 2.6, "elevation": -5.0}
+"""The ``--frame`` camera: from the front, nearly level."""
 TIMING_RANGE = 0.5
 """The env's timing_range: t_ss action -1 asks for half the nominal single support."""
 
@@ -54,7 +56,7 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
 
     env = gym.make("toro_gym/Walk-v0", terrain=terrain, episode_seconds=9.0, retime_swing=True,
                    timing_range=TIMING_RANGE, render_mode="rgb_array" if frame else None, width=400,
-                   height=400)
+                   height=400, default_camera_config=FRONT_VIEW)
     u = env.unwrapped
     env.reset(seed=seed)
     loop = u.loop
@@ -69,9 +71,6 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     tilt = err = acc = 0.0
     td = td0
     shots: list[np.ndarray] = []
-    if frame is not None:
-        env.render()
-        u._camera.azimuth, u._camera.distance, u._camera.elevation = 180.0, 2.6, -5.0  # from the front
     done = terminated = False
     while not done:
         td = loop.reference.single_support_intervals()[step][1]

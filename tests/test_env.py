@@ -24,7 +24,7 @@ import pytest
 import toro_gym
 from toro_gym.constants import CONTROL_DT, GRAVITY, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
-from toro_gym.envs.walk import ACTION_NAMES, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv
+from toro_gym.envs.walk import ACTION_NAMES, CAMERA_DEFAULT, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv
 from toro_gym.scenarios import default_config
 from toro_gym.sim import run_closed_loop
 from toro_gym.terrain import TERRAINS
@@ -337,6 +337,9 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(width=8), "width"),
         (dict(blas_threads=0), "blas_threads"),
         (dict(retime_swing="yes"), "retime_swing"),
+        (dict(default_camera_config={"zoom": 2.0}), "zoom.*distance"),
+        (dict(default_camera_config={"distance": 0.0}), "distance"),
+        (dict(default_camera_config={"elevation": float("nan")}), "elevation"),
     ],
 )
 def test_invalid_kwargs_raise_naming_the_argument_and_its_range(kwargs, field):
@@ -358,6 +361,12 @@ def test_rgb_array_frames():
     assert env.render().shape == (64, 96, 3)
     assert env.metadata["render_fps"] == 50
     env.close()
+    front = make(render_mode="rgb_array", width=96, height=64,
+                 default_camera_config={"azimuth": 180.0, "elevation": -5.0})
+    front.reset(seed=0)
+    assert front.unwrapped.camera_config == {**CAMERA_DEFAULT, "azimuth": 180.0, "elevation": -5.0}
+    assert np.abs(front.render().astype(int) - frame).mean() > 1.0  # another view of the same state
+    front.close()
 
 
 def test_record_video_wrapper(tmp_path):

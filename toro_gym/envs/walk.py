@@ -176,6 +176,25 @@ class ChallengeConfig:
         )
 
 
+CAMERA_DEFAULT = {"distance": 3.2, "elevation": -20.0, "azimuth": 120.0}
+"""The rgb_array camera: m from the pelvis, deg below the horizon (negative looks down), deg about z."""
+_CAMERA_RANGES = {"distance": (0.0, 100.0, "m"), "elevation": (-90.0, 90.0, "deg"),
+                  "azimuth": (-360.0, 360.0, "deg")}
+
+
+def camera_config(overrides: dict[str, float] | None) -> dict[str, float]:
+    """``CAMERA_DEFAULT`` with ``overrides`` (``WalkEnv``'s ``default_camera_config``), each checked."""
+    o = "WalkEnv.default_camera_config"
+    cam = dict(CAMERA_DEFAULT)
+    for name, value in (overrides or {}).items():
+        if name not in _CAMERA_RANGES:
+            raise ValueError(f"{o}: unknown key {name!r}; valid: {list(_CAMERA_RANGES)}")
+        lo, hi, unit = _CAMERA_RANGES[name]
+        check_range(o, name, value, lo, hi, unit, lo_open=name == "distance")
+        cam[name] = float(value)
+    return cam
+
+
 class WalkEnv(gym.Env):
     """TORO-like humanoid walking with the paper's controller; the policy adds residuals.
 
@@ -296,6 +315,10 @@ class WalkEnv(gym.Env):
     | timing_info     | False   | bool                          | info["controller_us"] measured (else 0)  |
     | render_mode     | None    | None, "rgb_array", "human"    | offscreen frames / passive viewer        |
     | width, height   | 640, 480 | 16..4096 px                  | rgb_array frame size                     |
+    | default_camera_config | None | dict, CAMERA_DEFAULT's keys | rgb_array camera (tracks the pelvis) |
+
+    ``default_camera_config`` (as in Gymnasium's MuJoCo envs) overrides ``CAMERA_DEFAULT``: ``distance``
+    in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg.
 
     ``timing_info`` is off by default so that the info is a function of seed and actions alone
     (gymnasium's ``check_env`` compares infos); ``blas_threads=1`` because the controller's many
@@ -329,6 +352,7 @@ class WalkEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
+        default_camera_config: dict[str, float] | None = None,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -353,6 +377,7 @@ class WalkEnv(gym.Env):
             if not isinstance(px, (int, np.integer)) or isinstance(px, bool):
                 raise ValueError(f"{o}.{name} = {px!r}: must be an integer in [16, 4096] px")
             check_range(o, name, int(px), 16, 4096, "px")
+        self.camera_config = camera_config(default_camera_config)
         self.challenge = ChallengeConfig.resolve(challenge)
         if blas_threads is not None:
             limit_blas_threads(int(blas_threads))
@@ -700,7 +725,8 @@ class WalkEnv(gym.Env):
             self._camera = cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
             cam.trackbodyid = self.loop.pelvis_id
-            cam.distance, cam.elevation, cam.azimuth = 3.2, -20.0, 120.0
+            for name, value in self.camera_config.items():
+                setattr(cam, name, value)
         self._renderer.update_scene(self.loop.data, self._camera)
         return self._renderer.render().copy()
 
