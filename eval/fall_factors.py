@@ -232,6 +232,8 @@ VARIANTS: dict[str, Variant] = {
                                   env=_WIDE, dcm_foothold_gain=1.0, arm_reflex=(400.0, 100.0)),
     "arm_torque": Variant("arm_reflex with the arms' spring 10 instead of 100 N m/rad, so that the reflex "
                           "torque lasts", arm_reflex=(400.0, 100.0), arm_stiffness=10.0),
+    "arm_soft": Variant("the arms' spring 10 instead of 100 N m/rad, no reflex (arm_torque's spring alone)",
+                        arm_stiffness=10.0),
     "arm_torque_dz3": Variant("arm_torque beyond 3 deg of tilt (full at 6 deg)", arm_reflex=(400.0, 100.0),
                               arm_reflex_deadzone_deg=3.0, arm_stiffness=10.0),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
@@ -431,7 +433,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     i_tss = u.action_names.index("t_ss")
     _, info = env.reset(seed=task["seed"])
     loop = u.loop
-    arms = ArmReflex(loop) if any(v.arm_reflex) else None
+    arms = ArmReflex(loop) if any(v.arm_reflex) or v.arm_stiffness is not None else None
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
     cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps

@@ -339,6 +339,7 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(retime_swing="yes"), "retime_swing"),
         (dict(default_camera_config={"zoom": 2.0}), "zoom.*distance"),
         (dict(default_camera_config={"distance": 0.0}), "distance"),
+        (dict(default_camera_config=[("distance", 2.0)]), "default_camera_config"),
         (dict(default_camera_config={"elevation": float("nan")}), "elevation"),
     ],
 )

@@ -73,7 +73,7 @@ def test_every_variant_is_a_valid_change():
         assert v.tilt_reflex_deg >= 0.0 and v.cut_sole_tilt_deg >= 0.0 and v.cut_swing_error >= 0.0, name
         assert not v.cut_capture or v.cut_swing_error > 0 or v.cut_sole_tilt_deg > 0, name  # has a trigger
         assert min(v.arm_reflex) >= 0.0 and v.arm_reflex_deadzone_deg >= 0.0, name
-        assert v.arm_stiffness is None or (v.arm_stiffness >= 0.0 and any(v.arm_reflex)), name
+        assert v.arm_stiffness is None or v.arm_stiffness >= 0.0, name
     assert VARIANTS["baseline"] == fall_factors.Variant(VARIANTS["baseline"].doc)
     a = fall_factors.constant_action(VARIANTS["w_cop_x10"], ACTION_NAMES)
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0

@@ -13,7 +13,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
@@ -176,15 +178,18 @@ class ChallengeConfig:
         )
 
 
-CAMERA_DEFAULT = {"distance": 3.2, "elevation": -20.0, "azimuth": 120.0}
-"""The rgb_array camera: m from the pelvis, deg below the horizon (negative looks down), deg about z."""
+CAMERA_DEFAULT = MappingProxyType({"distance": 3.2, "elevation": -20.0, "azimuth": 120.0})
+"""The rgb_array camera (read-only): m from the pelvis, elevation deg (negative looks down), azimuth deg
+about z."""
 _CAMERA_RANGES = {"distance": (0.0, 100.0, "m"), "elevation": (-90.0, 90.0, "deg"),
                   "azimuth": (-360.0, 360.0, "deg")}
 
 
-def camera_config(overrides: dict[str, float] | None) -> dict[str, float]:
+def camera_config(overrides: Mapping[str, float] | None) -> dict[str, float]:
     """``CAMERA_DEFAULT`` with ``overrides`` (``WalkEnv``'s ``default_camera_config``), each checked."""
     o = "WalkEnv.default_camera_config"
+    if overrides is not None and not isinstance(overrides, Mapping):
+        raise ValueError(f"{o} = {overrides!r}: must be None or a dict with keys in {list(_CAMERA_RANGES)}")
     cam = dict(CAMERA_DEFAULT)
     for name, value in (overrides or {}).items():
         if name not in _CAMERA_RANGES:
@@ -318,7 +323,8 @@ class WalkEnv(gym.Env):
     | default_camera_config | None | dict, CAMERA_DEFAULT's keys | rgb_array camera (tracks the pelvis) |
 
     ``default_camera_config`` (as in Gymnasium's MuJoCo envs) overrides ``CAMERA_DEFAULT``: ``distance``
-    in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg.
+    in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg. It sets the
+    ``rgb_array`` camera only (``"human"``'s viewer keeps its own).
 
     ``timing_info`` is off by default so that the info is a function of seed and actions alone
     (gymnasium's ``check_env`` compares infos); ``blas_threads=1`` because the controller's many
@@ -352,7 +358,7 @@ class WalkEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
-        default_camera_config: dict[str, float] | None = None,
+        default_camera_config: Mapping[str, float] | None = None,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
