@@ -44,6 +44,7 @@ import numpy as np
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
 from toro_gym.constants import FOOT_WIDTH, LEFT
+from toro_gym.control.arm_reflex import ArmReflex
 from toro_gym.metrics import tilt_deg
 
 ENV_ID = "toro_gym/WalkMixed-v0"
@@ -99,21 +100,18 @@ class Variant:
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
     below it, the action is zero. 0 = off."""
     arm_reflex: tuple[float, float] = (0.0, 0.0)
-    """``(K_p, K_d)`` of the arm reflex (:class:`ArmReflex`), N m/rad and N m s/rad; (0, 0) = off. Each
-    arm's shoulder (pitch and roll) is given the torque ``A = K_p theta + K_d omega`` about the horizontal
-    (:func:`arm_reflex_torques`; ``theta`` the torso's tilt as a rotation vector, ``omega`` its angular
-    velocity, world, true state), so the torso gets ``-2 A``: angular momentum handed to the arms (and
-    their mass moved against the lean) while the feet cannot give the torque. It enters through the
-    arms' posture references, so the posture spring takes part (``arm_stiffness``). A change of the
-    controller's posture task, not an action of the env."""
+    """``(K_p, K_d)`` of the arm reflex (``toro_gym.control.arm_reflex``), N m/rad and N m s/rad; (0, 0)
+    = off. Each arm's shoulder (pitch and roll) is given the torque ``A = K_p theta + K_d omega`` about
+    the horizontal (``theta`` the torso's tilt as a rotation vector, ``omega`` its angular velocity,
+    world, true state), so the torso gets ``-2 A``: angular momentum handed to the arms (and their mass
+    moved against the lean) while the feet cannot give the torque. It enters through the arms' posture
+    references, so the posture spring takes part (``arm_stiffness``)."""
     arm_reflex_deadzone_deg: float = 0.0
     """Torso tilt below which the arm reflex does nothing, deg; it ramps in up to twice this."""
     arm_stiffness: float | None = None
-    """The arms' spring about their standing pose while the reflex runs, N m/rad; None: the WBC's
+    """The arms' spring about their standing pose, N m/rad (``ArmReflex.update``); None: the WBC's
     ``k_pose`` (100), against which the reflex torque is a posture offset that the arm reaches in
-    0.1-0.2 s (the shoulder's 0.7 kg m^2 on 100 N m/rad), after which the torque is gone. A softer
-    spring lets the torque last: the reference is then set from the measured arm angles every env step
-    so that the posture task gives ``A . axis - arm_stiffness (q - q0)`` and its own damping."""
+    0.1-0.2 s, after which the torque is gone. A softer spring lets the torque last."""
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 """The env's widest foothold ranges on the course (forward; sideways, the soles 2 cm apart)."""
@@ -128,12 +126,6 @@ IMPULSE_EDGES_NS = (10.0, 12.0, 14.0)
 """Bin edges of ``falls_by_impulse``, N s (the course's pushes: 8-16 N s, 40-80 N for 0.2 s)."""
 CUT_LANDING_S = 0.25
 """How soon a cut swing lands, s (``cut_swing_error``)."""
-ARM_REFLEX_JOINTS = ("left_shoulder_pitch", "right_shoulder_pitch", "left_shoulder_roll",
-                     "right_shoulder_roll")
-"""The posture joints the arm reflex moves."""
-ARM_MAX_OFFSET = 1.5
-"""Largest move of an arm joint's posture reference off its standing pose by the reflex torque, rad (the
-reference also stays in the joint's range). The shoulders' 80 N m limit binds first, at 0.8 rad."""
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -339,52 +331,6 @@ def tilt_reflex_action(torso_z: np.ndarray, threshold_deg: float, com_height: fl
     return -1.0, np.clip(com_height * z[:2] / step_range, -1.0, 1.0)
 
 
-def arm_reflex_torques(torso_z: np.ndarray, omega: np.ndarray, axes: np.ndarray, gains: tuple[float, float],
-                       deadzone_deg: float) -> np.ndarray:
-    """Each arm joint's share ``A . axis`` (N m) of ``A = K_p theta + K_d omega_xy`` (N m, world):
-    ``theta`` is the torso's tilt as a rotation vector, from its z axis ``torso_z`` (world), ``omega``
-    its angular velocity (rad/s, world; z ignored), ``axes`` the joints' axes (world, one row each).
-    Below ``deadzone_deg`` of tilt the torques are zero, rising linearly to full at twice it."""
-    z = np.asarray(torso_z, dtype=float)
-    horizontal = math.hypot(z[0], z[1])
-    tilt = math.atan2(horizontal, z[2])
-    theta = np.array([-z[1], z[0], 0.0]) * (tilt / horizontal if horizontal > 1e-12 else 0.0)
-    kp, kd = gains
-    a = kp * theta + kd * np.array([omega[0], omega[1], 0.0])
-    if deadzone_deg > 0.0:
-        dz = math.radians(deadzone_deg)
-        a *= min(1.0, max(0.0, (tilt - dz) / dz))
-    return np.asarray(axes, dtype=float) @ a
-
-
-class ArmReflex:
-    """The arm reflex of one episode (``Variant.arm_reflex``) on a ``ClosedLoop``'s posture references."""
-
-    def __init__(self, loop: Any) -> None:
-        m = loop.model
-        self.joint_ids = np.array([m.joint(n).id for n in ARM_REFLEX_JOINTS])
-        joints = [loop.joint_names.index(n) for n in ARM_REFLEX_JOINTS]
-        self.q_idx = 7 + np.array(joints)  # in loop.q (loop.v: 6 + joints)
-        self.ref_idx = np.array([list(loop.pose_idx).index(j) for j in joints])
-        self.q0 = loop.wbc.q_pose_ref[self.ref_idx].copy()
-        self.lo, self.hi = m.jnt_range[self.joint_ids].T
-
-    def update(self, loop: Any, v: Variant) -> np.ndarray:
-        """Set the arms' posture references for this env step (see ``Variant.arm_stiffness``); returns
-        the reflex torques, N m."""
-        d, k_pose = loop.data, loop.cfg.wbc.k_pose
-        tau = arm_reflex_torques(d.xmat[loop.torso_id][2::3], d.cvel[loop.torso_id][:3],
-                                 d.xaxis[self.joint_ids], v.arm_reflex, v.arm_reflex_deadzone_deg)
-        offset = np.clip(tau / k_pose, -ARM_MAX_OFFSET, ARM_MAX_OFFSET)
-        if v.arm_stiffness is None:
-            ref = self.q0 + offset
-        else:  # -k_pose (q - ref) = k_pose offset - arm_stiffness (q - q0)
-            q = loop.q[self.q_idx]
-            ref = q + offset - v.arm_stiffness / k_pose * (q - self.q0)
-        loop.wbc.q_pose_ref[self.ref_idx] = np.clip(ref, self.lo, self.hi)
-        return tau
-
-
 def push_class(force_xy: tuple[float, float], contact: tuple[bool, bool]) -> str:
     """``"<support>/<direction>"`` of a horizontal push (world frame, the course runs along +x) given the
     planned contact (left, right) at its onset: in single support ``forward``, ``backward``, ``outward``
@@ -483,7 +429,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             ask, action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
                                                        u.base_config.gait.com_height, u.step_range)
         if arms is not None:
-            arms.update(loop, v)
+            arms.update(loop, *v.arm_reflex, v.arm_reflex_deadzone_deg, v.arm_stiffness)
         if v.dcm_timing_scale or v.tilt_reflex_deg:
             fresh = single and loop.sample.step_index != held_step
             action[i_tss] = latch_timing(float(action[i_tss]), ask if single or fresh else None, fresh)

@@ -110,6 +110,41 @@ def test_zero_action_episode_reproduces_the_baseline_rollout(terrain, seed, poli
     assert info["sim_time_s"] == pytest.approx(seconds)
 
 
+def _episode(env: gym.Env, action: np.ndarray, seed: int) -> tuple[list, list, np.ndarray]:
+    """Observations, rewards and the final MuJoCo qpos of one episode with a constant action."""
+    obs, _ = env.reset(seed=seed)
+    observations, rewards = [obs], []
+    done = False
+    while not done:
+        obs, r, term, trunc, _ = env.step(action)
+        observations.append(obs)
+        rewards.append(r)
+        done = term or trunc
+    return observations, rewards, env.unwrapped.loop.data.qpos.copy()
+
+
+def test_arm_reflex_adds_one_action_and_its_zero_or_zero_range_is_the_baseline():
+    """With ``arm_reflex`` the action has the component ``arm`` (and prev_action one more entry); at
+    a = 0, or with ``arm_range=0``, the episode (pushes and all, the course) is the baseline's, state
+    for state; at a = 1 the arms move and the state differs."""
+    kw = dict(episode_seconds=2.5, challenge={"push_start": 0.5, "push_interval": 1.0})  # a push by 1.5 s
+    base = make("toro_gym/WalkMixed-v0", **kw)
+    arm = make("toro_gym/WalkMixed-v0", arm_reflex=True, **kw)
+    u = arm.unwrapped
+    assert u.action_names == (*ACTION_NAMES, "arm") and arm.action_space.shape == (len(ACTION_NAMES) + 1,)
+    assert arm.observation_space.shape == (OBS_SIZE + 1,) and u.observation_names[-1] == "prev_action[9]"
+    zero = np.zeros(len(ACTION_NAMES), np.float32)
+    ref_obs, ref_r, ref_q = _episode(base, zero, 4)
+    for env, a in ((arm, 0.0), (make("toro_gym/WalkMixed-v0", arm_reflex=True, arm_range=0.0, **kw), 1.0)):
+        obs, r, q = _episode(env, np.append(zero, np.float32(a)), 4)
+        np.testing.assert_array_equal(q, ref_q)
+        assert r == ref_r and len(obs) == len(ref_obs)
+        for x, y in zip(obs, ref_obs):
+            np.testing.assert_array_equal(x[:OBS_SIZE], y)
+    *_, q = _episode(arm, np.append(zero, np.float32(1.0)), 4)
+    assert np.abs(q - ref_q).max() > 1e-3
+
+
 # ---------------------------------------------------------------------------- determinism
 def rollout(env: gym.Env, seed: int, n: int) -> list:
     obs, _ = env.reset(seed=seed)
@@ -338,6 +373,8 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(blas_threads=0), "blas_threads"),
         (dict(retime_swing="yes"), "retime_swing"),
         (dict(default_camera_config={"zoom": 2.0}), "zoom.*distance"),
+        (dict(arm_reflex="yes"), "arm_reflex"),
+        (dict(arm_reflex=True, arm_range=3.0), "arm_range"),
         (dict(default_camera_config={"distance": 0.0}), "distance"),
         (dict(default_camera_config=[("distance", 2.0)]), "default_camera_config"),
         (dict(default_camera_config={"elevation": float("nan")}), "elevation"),

@@ -46,7 +46,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 import toro_gym
 from toro_gym._validate import check_choice, check_range
 from toro_gym.envs.vector import EnvFactory, available_cores
-from toro_gym.envs.walk import ACTION_NAMES, REWARD_TERMS
+from toro_gym.envs.walk import ACTION_NAMES, ARM_ACTION_NAMES, REWARD_TERMS
 
 ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 CHECKPOINT_PREFIX = "ppo"
@@ -179,9 +179,9 @@ class TrainConfig:
         if self.init_action:
             if not self.zero_init_action:
                 raise ValueError(f"{o}.init_action = {list(self.init_action)}: needs zero_init_action")
-            if len(self.init_action) != len(ACTION_NAMES):
+            if len(self.init_action) not in (len(ACTION_NAMES), len(ARM_ACTION_NAMES)):
                 raise ValueError(f"{o}.init_action has {len(self.init_action)} values: needs one per action "
-                                 f"component ({', '.join(ACTION_NAMES)})")
+                                 f"component ({', '.join(ACTION_NAMES)}; and arm with the env's arm_reflex)")
             for a in self.init_action:
                 check_range(o, "init_action", a, -1.0, 1.0)
         check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
@@ -438,6 +438,9 @@ def zero_action_head(model: PPO, init_action: tuple[float, ...] = ()) -> None:
     """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
     the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
     the gradient w.r.t. the layer is not zero."""
+    n = model.action_space.shape[0]
+    if init_action and len(init_action) != n:
+        raise ValueError(f"TrainConfig.init_action has {len(init_action)} values: the env's action has {n}")
     with torch.no_grad():
         model.policy.action_net.weight.zero_()
         bias = model.policy.action_net.bias
@@ -540,7 +543,8 @@ class WalkMetricsCallback(BaseCallback):
         rec = self.logger.record
         if self._n:
             mean_abs = self._abs / self._n
-            names = ACTION_NAMES if mean_abs.size == len(ACTION_NAMES) else range(mean_abs.size)
+            names = next((n for n in (ACTION_NAMES, ARM_ACTION_NAMES) if len(n) == mean_abs.size),
+                         range(mean_abs.size))
             for name, v in zip(names, mean_abs):
                 rec(f"walk/residual_abs/{name}", float(v))
             rec("walk/residual_abs_mean", float(mean_abs.mean()))

@@ -25,6 +25,7 @@ import numpy as np
 from toro_gym import WALK_EPISODE_SECONDS, WALK_POLICY_DT
 from toro_gym._validate import check_choice, check_range
 from toro_gym.constants import CONTROL_DT, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
+from toro_gym.control.arm_reflex import ArmReflex, ArmReflexConfig
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import SS, check_timing
@@ -35,6 +36,8 @@ from toro_gym.terrain import TERRAINS
 ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS), "step_x", "step_y")
 """Action components, in order: the two timing residuals, one log-multiplier per MPC weight group,
 then the (forward, left) offset of the upcoming footholds."""
+ARM_ACTION_NAMES: tuple[str, ...] = (*ACTION_NAMES, "arm")
+"""The action components with ``arm_reflex=True``: ``ACTION_NAMES`` and the arm reflex's gain."""
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("gravity_torso", 3), ("angvel_torso", 3), ("com_err", 3), ("dcm_err", 3), ("com_vel", 3), ("angmom", 3),
@@ -229,6 +232,14 @@ class WalkEnv(gym.Env):
     | 6     | w_effort | MPC effort (wrench deviation) weight multiplier                   | -    |
     | 7     | step_x   | forward offset of the upcoming footholds, step_range_x a          | m    |
     | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
+    | 9     | arm      | with ``arm_reflex=True`` only: the arm reflex's gain g = arm_range a | - |
+
+    ``arm`` (``toro_gym.control.arm_reflex``, not in the paper): the shoulders are torqued against the
+    torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
+    reaction turns the torso back; the arms' spring about their standing pose goes from the posture
+    task's ``k_pose`` at g = 0 (the unmodified controller) to ``ArmReflexConfig.stiffness`` at |g| = 1,
+    so the torque lasts (for |g| > 1 it is clamped at 0). Set every env step from the true torso state;
+    a negative gain is the opposite reflex.
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
     current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
@@ -246,8 +257,8 @@ class WalkEnv(gym.Env):
     action lands on a solve).
 
     ## Observation space
-    ``Box(-100, 100, (55,), float32)``, always finite: proprioceptive and controller-internal
-    quantities only, no terrain knowledge. Component names in ``observation_names``.
+    ``Box(-100, 100, (55,), float32)`` (56 with ``arm_reflex``), always finite: proprioceptive and
+    controller-internal quantities only, no terrain knowledge. Component names in ``observation_names``.
 
     | index | name           | size | meaning, frame, scaling                                        |
     |-------|----------------|------|----------------------------------------------------------------|
@@ -267,7 +278,7 @@ class WalkEnv(gym.Env):
     | 37    | timing         | 2    | commanded (t_ss, t_ds) as (t / t_nom - 1) / timing_range       |
     | 39    | weights        | 5    | log10(MPC weight multipliers) / weight_decades                 |
     | 44    | step_offset    | 2    | commanded foothold offset / (step_range_x, step_range_y)       |
-    | 46    | prev_action    | 9    | the previous (clipped) action                                  |
+    | 46    | prev_action    | 9    | the previous (clipped) action (10 with arm_reflex)             |
 
     Feet blocks are (left, right); m = 76.4 kg, g = 9.81 m/s^2. CoM, DCM and momentum are the
     controller's estimates (sensor noise included); the wrench is ``ClosedLoop.ft_wrench`` (ground
@@ -321,6 +332,8 @@ class WalkEnv(gym.Env):
     | render_mode     | None    | None, "rgb_array", "human"    | offscreen frames / passive viewer        |
     | width, height   | 640, 480 | 16..4096 px                  | rgb_array frame size                     |
     | default_camera_config | None | dict, CAMERA_DEFAULT's keys | rgb_array camera (tracks the pelvis) |
+    | arm_reflex      | False   | bool                          | adds the action component ``arm``        |
+    | arm_range       | 1.0     | [0, 2]                        | the arm reflex's gain g = arm_range a    |
 
     ``default_camera_config`` (as in Gymnasium's MuJoCo envs) overrides ``CAMERA_DEFAULT``: ``distance``
     in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg. It sets the
@@ -359,6 +372,8 @@ class WalkEnv(gym.Env):
         width: int = 640,
         height: int = 480,
         default_camera_config: Mapping[str, float] | None = None,
+        arm_reflex: bool = False,
+        arm_range: float = 1.0,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -373,6 +388,8 @@ class WalkEnv(gym.Env):
             check_range(o, name, w, 0.0, 1e3)
         check_choice(o, "record", record, (False, True))
         check_choice(o, "retime_swing", retime_swing, (False, True))
+        check_choice(o, "arm_reflex", arm_reflex, (False, True))
+        check_range(o, "arm_range", arm_range, 0.0, 2.0)
         check_choice(o, "timing_info", timing_info, (False, True))
         if blas_threads is not None:
             if not isinstance(blas_threads, (int, np.integer)) or isinstance(blas_threads, bool):
@@ -413,12 +430,18 @@ class WalkEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.policy_dt)}
-        self.action_names = ACTION_NAMES
+        self.arm_reflex = arm_reflex
+        self.arm_range = float(arm_range)
+        self.arm_config = ArmReflexConfig()
+        self.action_names = ARM_ACTION_NAMES if arm_reflex else ACTION_NAMES
+        fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
+                       for name, n in OBS_FIELDS)
         self.observation_names = tuple(
-            name if n == 1 else f"{name}[{i}]" for name, n in OBS_FIELDS for i in range(n)
+            name if n == 1 else f"{name}[{i}]" for name, n in fields for i in range(n)
         )
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32)
-        self.observation_space = gym.spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_SIZE,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(self.action_names),), np.float32)
+        n_obs = len(self.observation_names)
+        self.observation_space = gym.spaces.Box(-OBS_CLIP, OBS_CLIP, (n_obs,), np.float32)
         self.v_nom = abs(gait.step_length) / (gait.t_ss + gait.t_ds)
         self._t_nominal = np.array([gait.t_ss, gait.t_ds])
         self._n_nominal = np.rint(self._t_nominal / CONTROL_DT).astype(int)
@@ -430,10 +453,10 @@ class WalkEnv(gym.Env):
         self._dcm_ref = np.zeros((k, 3))
         self._us = np.zeros(k)
         self._qp_bad = np.zeros(k, dtype=bool)
-        self._obs = np.zeros(OBS_SIZE)
+        self._obs = np.zeros(len(self.observation_names))
         self._obs_slices = {}
         i = 0
-        for name, n in OBS_FIELDS:
+        for name, n in fields:
             self._obs_slices[name] = slice(i, i + n)
             i += n
         self.loop: ClosedLoop | None = None
@@ -463,7 +486,8 @@ class WalkEnv(gym.Env):
         self._n_cmd = self._n_nominal.copy()
         self._mult = np.ones(len(WEIGHT_GROUPS))
         self._offset_cmd = np.zeros(2)
-        self._prev_action = np.zeros(len(ACTION_NAMES))
+        self._prev_action = np.zeros(len(self.action_names))
+        self._arms = ArmReflex(loop) if self.arm_reflex else None
         np.take(loop.wbc.out.tau, loop.torque_idx, out=self._tau[0])
         self._x0 = float(loop.data.subtree_com[self._robot_body][0])
         self._x_prev = self._x0
@@ -525,8 +549,8 @@ class WalkEnv(gym.Env):
         if self.loop is None:
             raise RuntimeError("WalkEnv.step called before reset")
         a = np.asarray(action, dtype=float)
-        if a.shape != (len(ACTION_NAMES),):
-            raise ValueError(f"WalkEnv.step: action has shape {a.shape}, expected ({len(ACTION_NAMES)},)")
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"WalkEnv.step: action has shape {a.shape}, expected {self.action_space.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"WalkEnv.step: action {a.tolist()} must be finite")
         clipped = int(np.count_nonzero(np.abs(a) > 1.0))
@@ -558,8 +582,8 @@ class WalkEnv(gym.Env):
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     def _apply_action(self, a: np.ndarray) -> None:
-        """Timing and foothold residuals (replan only when the rounded commands change) and weight
-        multipliers."""
+        """Timing and foothold residuals (replan only when the rounded commands change), weight
+        multipliers and the arm reflex's gain."""
         loop = self.loop
         n_cmd = np.rint(self._t_nominal * (1.0 + self.timing_range * a[0:2]) / CONTROL_DT).astype(int)
         offset = np.round(self.step_range * a[7:9], 3)
@@ -571,6 +595,11 @@ class WalkEnv(gym.Env):
         self._mult[:] = 10.0 ** (self.weight_decades * a[2:7])
         if loop.mpc is not None:
             loop.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, self._mult.tolist())))
+        if self._arms is not None:
+            g, c = self.arm_range * float(a[9]), self.arm_config
+            k_pose = loop.cfg.wbc.k_pose
+            stiffness = max(0.0, k_pose - abs(g) * (k_pose - c.stiffness))  # k_pose at g = 0: the baseline
+            self._arms.update(loop, g * c.k_p, g * c.k_d, c.deadzone_deg, stiffness)
 
     def _run_ticks(self) -> tuple[int, str]:
         """Up to ``ticks_per_step`` ticks; stops at a fall or divergence. Returns (ticks run, reason)."""
