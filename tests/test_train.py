@@ -202,14 +202,15 @@ def test_statistics_are_found_beside_every_kind_of_model_file(tmp_path):
 
 
 def test_an_evaluation_reuses_the_env_kwargs_that_define_the_action(tmp_path):
-    """What an action means (its ranges, whether t_ss re-times the swing in the air) travels with the
-    model; the reward weights and the challenge, which an evaluation may change, do not."""
+    """What an action means (its ranges, whether t_ss re-times the swing in the air, the arm reflex)
+    travels with the model; the reward weights and the challenge, which an evaluation may change, do not."""
     kw = {"timing_range": 0.5, "step_range_x": 0.2, "step_range_y": 0.06, "retime_swing": True,
-          "w_dcm": 1.0, "challenge": {"push_force": 10.0}}
+          "arm_reflex": True, "arm_range": 1.25, "w_dcm": 1.0, "challenge": {"push_force": 10.0}}
     cfg = ppo.TrainConfig(env_kwargs=kw, out=tmp_path)
     (tmp_path / ppo.CONFIG_FILE).write_text(json.dumps(cfg.to_json()))
     assert ppo.policy_env_kwargs(tmp_path / "model.zip") == {
-        "timing_range": 0.5, "step_range_x": 0.2, "step_range_y": 0.06, "retime_swing": True}
+        "timing_range": 0.5, "step_range_x": 0.2, "step_range_y": 0.06, "retime_swing": True,
+        "arm_reflex": True, "arm_range": 1.25}
     WalkEnv(terrain="mixed", **ppo.policy_env_kwargs(tmp_path / "model.zip"))  # all valid WalkEnv kwargs
 
 
