@@ -74,6 +74,14 @@ def test_every_variant_is_a_valid_change():
     assert a[ACTION_NAMES.index("w_cop")] == 1.0 and abs(a).sum() == 1.0
 
 
+def test_the_envs_arm_action_at_full_gain_is_the_arm_torque_dz3_rule():
+    from toro_gym.control.arm_reflex import ArmReflexConfig
+
+    c, v = ArmReflexConfig(), VARIANTS["arm_torque_dz3"]
+    assert (c.k_p, c.k_d) == v.arm_reflex and c.deadzone_deg == v.arm_reflex_deadzone_deg
+    assert c.stiffness == v.arm_stiffness
+
+
 def test_predicted_foothold_is_the_dcm_error_at_touchdown_under_eq1():
     """With the VRP on its reference, (3) leaves d/dt e = e / b for the DCM error e = xi - xi_ref: the
     predicted rule moves the foothold by K e(t + tau), integrated here numerically."""
