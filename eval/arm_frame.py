@@ -31,7 +31,7 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
                    height=400, default_camera_config=FRONT_VIEW)
     env.reset(seed=seed)
     u = env.unwrapped
-    loop, arms = u.loop, u._arms
+    loop, arms = u.loop, u.arms
     a = np.zeros(len(u.action_names), np.float32)
     a[-1] = gain
     best: dict[str, float] = {}

@@ -464,6 +464,8 @@ class WalkEnv(gym.Env):
         self.sim_config: SimConfig | None = None
         self._renderer = None
         self._viewer = None
+        self.arms: ArmReflex | None = None
+        """The episode's arm reflex (its joints, standing pose and ranges) with ``arm_reflex``, else None."""
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -487,7 +489,7 @@ class WalkEnv(gym.Env):
         self._mult = np.ones(len(WEIGHT_GROUPS))
         self._offset_cmd = np.zeros(2)
         self._prev_action = np.zeros(len(self.action_names))
-        self._arms = ArmReflex(loop) if self.arm_reflex else None
+        self.arms = ArmReflex(loop) if self.arm_reflex else None
         np.take(loop.wbc.out.tau, loop.torque_idx, out=self._tau[0])
         self._x0 = float(loop.data.subtree_com[self._robot_body][0])
         self._x_prev = self._x0
@@ -595,11 +597,11 @@ class WalkEnv(gym.Env):
         self._mult[:] = 10.0 ** (self.weight_decades * a[2:7])
         if loop.mpc is not None:
             loop.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, self._mult.tolist())))
-        if self._arms is not None:
+        if self.arms is not None:
             g, c = self.arm_range * float(a[9]), self.arm_config
             k_pose = loop.cfg.wbc.k_pose
             stiffness = max(0.0, k_pose - abs(g) * (k_pose - c.stiffness))  # k_pose at g = 0: the baseline
-            self._arms.update(loop, g * c.k_p, g * c.k_d, c.deadzone_deg, stiffness)
+            self.arms.update(loop, g * c.k_p, g * c.k_d, c.deadzone_deg, stiffness)
 
     def _run_ticks(self) -> tuple[int, str]:
         """Up to ``ticks_per_step`` ticks; stops at a fall or divergence. Returns (ticks run, reason)."""
