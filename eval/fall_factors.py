@@ -126,6 +126,9 @@ IMPULSE_EDGES_NS = (10.0, 12.0, 14.0)
 """Bin edges of ``falls_by_impulse``, N s (the course's pushes: 8-16 N s, 40-80 N for 0.2 s)."""
 CUT_LANDING_S = 0.25
 """How soon a cut swing lands, s (``cut_swing_error``)."""
+_ARM: dict[str, Any] = {"arm_reflex": (400.0, 100.0), "arm_reflex_deadzone_deg": 3.0, "arm_stiffness": 10.0}
+"""The arm reflex of ``arm_torque_dz3`` (``ArmReflexConfig``'s defaults, the env's ``arm`` = 1)."""
+_ARM_X2 = {**_ARM, "arm_reflex": (800.0, 200.0)}
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),
@@ -226,8 +229,22 @@ VARIANTS: dict[str, Variant] = {
                           "torque lasts", arm_reflex=(400.0, 100.0), arm_stiffness=10.0),
     "arm_soft": Variant("the arms' spring 10 instead of 100 N m/rad, no reflex (arm_torque's spring alone)",
                         arm_stiffness=10.0),
-    "arm_torque_dz3": Variant("arm_torque beyond 3 deg of tilt (full at 6 deg)", arm_reflex=(400.0, 100.0),
-                              arm_reflex_deadzone_deg=3.0, arm_stiffness=10.0),
+    "arm_torque_dz3": Variant("arm_torque beyond 3 deg of tilt (full at 6 deg)", **_ARM),
+    "arm_torque_dz3_x2": Variant("arm_torque_dz3 with K_p 800 N m/rad, K_d 200 N m s/rad", **_ARM_X2),
+    "arm_torque_dz3_kd200": Variant("arm_torque_dz3 with K_d 200 N m s/rad",
+                                    **{**_ARM, "arm_reflex": (400.0, 200.0)}),
+    "arm_torque_dz3_x4": Variant("arm_torque_dz3 with K_p 1600 N m/rad, K_d 400 N m s/rad",
+                                 **{**_ARM, "arm_reflex": (1600.0, 400.0)}),
+    "arm_torque_dz5_x2": Variant("arm_torque_dz3_x2 beyond 5 deg of tilt (full at 10 deg)",
+                                 **{**_ARM_X2, "arm_reflex_deadzone_deg": 5.0}),
+    "arm_torque_dz3_k1_wide": Variant("arm_torque_dz3 with the DCM foothold rule (K = 1, ranges 0.2 m / "
+                                      "0.06 m)", env=_WIDE, dcm_foothold_gain=1.0, **_ARM),
+    "arm_torque_dz3_x2_k1_wide": Variant("arm_torque_dz3_x2 with the DCM foothold rule (K = 1, ranges 0.2 m "
+                                         "/ 0.06 m)", env=_WIDE, dcm_foothold_gain=1.0, **_ARM_X2),
+    "arm_torque_dz2": Variant("arm_torque beyond 2 deg of tilt (full at 4 deg)",
+                              **{**_ARM, "arm_reflex_deadzone_deg": 2.0}),
+    "arm_torque_dz5": Variant("arm_torque beyond 5 deg of tilt (full at 10 deg)",
+                              **{**_ARM, "arm_reflex_deadzone_deg": 5.0}),
     "reflex_timing_only": Variant("the swing in the air and the next ones shortened with the DCM error "
                                   "(-1 at 3 cm, retime_swing), footholds nominal",
                                   env={**_QUICK, "retime_swing": True}, dcm_timing_scale=0.03),
