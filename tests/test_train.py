@@ -86,7 +86,7 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--gamma", "1.5"], "gamma"), (["--env-id", "NoSuchEnv-v9"], "env_id"),
     (["--activation", "gelu"], "activation"), (["--net-arch", "0"], "net_arch"),
     (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
-    (["--init-action", "1", "1"], "init_action"),
+    (["--init-action", "1", "1"], "init_action"), (["--sde-sample-freq", "-2"], "sde_sample_freq"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
 ])
@@ -151,6 +151,25 @@ def test_zeroed_action_head_gives_exactly_the_zero_residual():
     ppo.zero_action_head(model, start)
     mean, _ = model.predict(obs, deterministic=True)
     assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-7)
+    venv.close()
+
+
+def test_gsde_explores_about_the_zeroed_head_with_noise_held_between_draws():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, use_sde=True, sde_sample_freq=4)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    assert model.use_sde and model.sde_sample_freq == 4
+    ppo.zero_action_head(model)
+    obs = np.random.default_rng(0).normal(0.0, 1.0, (1, venv.observation_space.shape[0])).astype(np.float32)
+    mean, _ = model.predict(obs, deterministic=True)
+    assert np.array_equal(mean, np.zeros_like(mean))
+    model.policy.reset_noise()
+    held = [model.predict(obs)[0] for _ in range(3)]  # one exploration matrix: the same noise for one obs
+    assert np.abs(held[0]).max() > 0 and all(np.array_equal(a, held[0]) for a in held)
+    model.policy.reset_noise()
+    assert not np.array_equal(model.predict(obs)[0], held[0])  # a new draw
     venv.close()
 
 

@@ -112,6 +112,12 @@ class TrainConfig:
     """Hidden activation: 'tanh' or 'relu'."""
     log_std_init: float = -1.75
     """Initial log standard deviation of the Gaussian policy (-1.75: 0.17 in action units)."""
+    use_sde: bool = False
+    """Generalized state-dependent exploration (gSDE): the exploration noise is a function of the
+    policy's features, its matrix drawn every ``sde_sample_freq`` steps, instead of white noise at
+    every step; its scale is then ``exp(log_std_init)`` times the features' norm."""
+    sde_sample_freq: int = -1
+    """With use_sde: draw a new exploration matrix every this many env steps; -1 = once per rollout."""
     zero_init_action: bool = True
     """Zero the weights of the policy's last layer so that the initial mean action is the same for
     every observation: init_action (0 by default, which is the baseline)."""
@@ -174,7 +180,8 @@ class TrainConfig:
             check_range(o, "net_arch", width, 1, 4096)
         check_choice(o, "activation", self.activation, tuple(ACTIVATIONS))
         check_range(o, "log_std_init", self.log_std_init, -10.0, 2.0)
-        for name in ("zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
+        check_range(o, "sde_sample_freq", self.sde_sample_freq, -1, 10**7)
+        for name in ("use_sde", "zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
             check_choice(o, name, getattr(self, name), (False, True))
         if self.init_action:
             if not self.zero_init_action:
@@ -430,7 +437,7 @@ def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     """The PPO hyperparameters of the config (also applied to a resumed model)."""
     names = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
-             "ent_coef", "vf_coef", "max_grad_norm", "target_kl")
+             "ent_coef", "vf_coef", "max_grad_norm", "target_kl", "use_sde", "sde_sample_freq")
     return {n: getattr(cfg, n) for n in names}
 
 
