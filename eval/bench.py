@@ -24,6 +24,7 @@ from eval.bench_env import env_figures
 from eval.bench_mpc import mpc_figures
 from eval.bench_planning import planning_figures
 from eval.bench_qp import qp_figures
+from toro_gym.control.arm_reflex import ArmReflex, ArmReflexConfig
 from toro_gym.planning.footsteps import GaitConfig
 from toro_gym.sim import ClosedLoop, SimConfig
 from toro_gym.terrain import TerrainConfig
@@ -55,7 +56,8 @@ def mj_step_figures(ticks: int) -> dict[str, float]:
 def controller_figures(seconds: float) -> dict[str, float]:
     """The closed loop walking on flat ground (0.15 m steps, 0.7/0.3 s): controller tick (all but
     ``mj_step``; p99 also split into the MPC solve ticks and the rest), its dynamics and QP parts,
-    and simulated seconds per wall second on one core."""
+    simulated seconds per wall second on one core, and the arm reflex's update (once per env step,
+    not per tick)."""
     gait = GaitConfig(step_length=0.15, n_steps=max(2, int(seconds) - 2), t_ss=0.7, t_ds=0.3)
     loop = ClosedLoop(SimConfig(gait=gait), seed=0)
     n = int(seconds * 1000)
@@ -68,6 +70,8 @@ def controller_figures(seconds: float) -> dict[str, float]:
         qp[k] = loop.wbc.qp.solve_time_us
     wall = time.perf_counter() - t0
     dyn_us, _ = _median_us(lambda: loop.dyn.update(loop.q, loop.v), 2000)
+    arms, c = ArmReflex(loop), ArmReflexConfig()  # last: it moves the arms' posture references
+    arm_us, _ = _median_us(lambda: arms.update(loop, c.k_p, c.k_d, c.deadzone_deg, c.stiffness), 2000)
     solve = np.arange(n) % loop.mpc.every == 0  # the MPC's feedback phase runs on these ticks
     return {
         "controller_us_median": float(np.median(ctrl)),
@@ -76,6 +80,7 @@ def controller_figures(seconds: float) -> dict[str, float]:
         "controller_us_p99_other_ticks": float(np.percentile(ctrl[~solve], 99)),
         "qp_us_median": float(np.median(qp)),
         "dynamics_us_median": dyn_us,
+        "arm_reflex_update_us_median": arm_us,
         "rtf_flat": seconds / wall,
     }
 
