@@ -79,6 +79,27 @@ def test_keyframe_stands_on_soles(models):
         np.testing.assert_allclose(d.site(s).xmat.reshape(3, 3), np.eye(3), atol=1e-6)
 
 
+def _self_contacts(mj: mujoco.MjModel, pose: dict[str, float]) -> list[tuple[str, str]]:
+    d = mujoco.MjData(mj)
+    mujoco.mj_resetDataKeyframe(mj, d, mj.key("stand").id)
+    for name, q in pose.items():
+        d.qpos[mj.jnt_qposadr[mj.joint(name).id]] = q
+    mujoco.mj_forward(mj, d)
+    return [tuple(sorted((mj.body(mj.geom_bodyid[c.geom1]).name, mj.body(mj.geom_bodyid[c.geom2]).name)))
+            for c in d.contact[:d.ncon]]
+
+
+def test_the_arms_collide_with_the_body_and_nothing_else_does(models):
+    mj, _, _ = models
+    assert _self_contacts(mj, {}) == []  # the standing pose is clear
+    lo = mj.jnt_range[mj.joint("right_shoulder_roll").id][0]
+    inward = _self_contacts(mj, {"right_shoulder_roll": lo})  # the roll range lets the arm into the trunk
+    arm, trunk = {"right_upper_arm", "right_forearm", "right_hand"}, {"pelvis", "torso"}
+    assert inward and all(len(set(pair) & arm) == 1 and len(set(pair) & trunk) == 1 for pair in inward)
+    # the thighs crossed: the legs pass through each other as before (only the arms got the extra bit)
+    assert _self_contacts(mj, {"left_hip_roll": -0.6, "right_hip_roll": 0.6}) == []
+
+
 def test_mujoco_and_pinocchio_agree(models):
     """CoM, mass matrix, bias forces and sole Jacobians at 25 random states, to 1e-8 relative."""
     mj, pm, bridge = models

@@ -81,7 +81,13 @@ def joint(name: str, axis, spec) -> str:
     )
 
 
+# Collision bits: the terrain has contype 0, conaffinity 1, so every robot geom with contype bit 1
+# touches the ground. Bit 2 lets the arms (conaffinity 2) hit the trunk, head and legs (contype 3),
+# so that an arm swinging towards the body (the arm reflex) is stopped by it rather than passing
+# through a thigh; nothing else collides with the robot itself.
 COL = 'contype="1" conaffinity="0"'
+BODY_COL = 'contype="3" conaffinity="0"'
+ARM_COL = 'contype="1" conaffinity="2"'
 VIS = 'contype="0" conaffinity="0" group="1"'
 
 
@@ -101,11 +107,11 @@ def leg(side: str, sgn: float) -> str:
           <body name="{s}_thigh" pos="0 0 0">
             {L['hip_pitch']}
             {inertial((0, 0, -0.17), 6.5, cyl_inertia(6.5, 0.07, THIGH))}
-            <geom type="capsule" fromto="0 0 -0.03 0 0 {-THIGH + 0.05}" size="0.065" {COL} rgba="0.8 0.8 0.82 1"/>
+            <geom type="capsule" fromto="0 0 -0.03 0 0 {-THIGH + 0.05}" size="0.065" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
             <body name="{s}_shank" pos="0 0 {-THIGH}">
               {L['knee']}
               {inertial((0, 0, -0.16), 3.8, cyl_inertia(3.8, 0.055, SHANK))}
-              <geom type="capsule" fromto="0 0 -0.03 0 0 {-SHANK + 0.06}" size="0.05" {COL} rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 -0.03 0 0 {-SHANK + 0.06}" size="0.05" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
               <body name="{s}_ankle_pitch_link" pos="0 0 {-SHANK}">
                 {L['ankle_pitch']}
                 {inertial((0, 0, 0), 0.6, box_inertia(0.6, 0.06, 0.06, 0.06))}
@@ -142,11 +148,11 @@ def arm(side: str, sgn: float) -> str:
             <body name="{s}_upper_arm" pos="0 0 -0.08">
               {A['shoulder_yaw']}
               {inertial((0, 0, -0.1), 2.0, cyl_inertia(2.0, 0.045, 0.22))}
-              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" {COL} rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" {ARM_COL} rgba="0.8 0.8 0.82 1"/>
               <body name="{s}_forearm" pos="0 0 -0.22">
                 {A['elbow']}
                 {inertial((0, 0, -0.12), 1.3, cyl_inertia(1.3, 0.04, 0.24))}
-                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" {COL} rgba="0.8 0.8 0.82 1"/>
+                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" {ARM_COL} rgba="0.8 0.8 0.82 1"/>
                 <body name="{s}_wrist_yaw_link" pos="0 0 -0.26">
                   {A['wrist_yaw']}
                   {inertial((0, 0, 0), 0.5, cyl_inertia(0.5, 0.035, 0.04))}
@@ -154,7 +160,7 @@ def arm(side: str, sgn: float) -> str:
                   <body name="{s}_hand" pos="0 0 -0.03">
                     {A['wrist_pitch']}
                     {inertial((0, 0, -0.06), 0.6, box_inertia(0.6, 0.04, 0.09, 0.12))}
-                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" {COL} rgba="0.3 0.3 0.35 1"/>
+                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" {ARM_COL} rgba="0.3 0.3 0.35 1"/>
                   </body>
                 </body>
               </body>
@@ -195,14 +201,14 @@ def robot_xml(pelvis_z: float, stand_qpos: str) -> str:
     <body name="pelvis" pos="0 0 {pelvis_z:.6f}">
       <freejoint name="root"/>
       {inertial((0, 0, 0), 12.0, box_inertia(12.0, 0.2, 0.3, 0.15))}
-      <geom type="box" size="0.1 0.15 0.075" {COL} rgba="0.8 0.8 0.82 1"/>
+      <geom type="box" size="0.1 0.15 0.075" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
       <site name="pelvis_imu" pos="0 0 0" size="0.01"/>
       {leg("left", 1.0)}
       {leg("right", -1.0)}
       <body name="torso" pos="0 0 {TORSO_DZ}">
         {joint("torso_yaw", (0, 0, 1), TORSO_YAW)}
         {inertial((0, 0, 0.18), 19.2, box_inertia(19.2, 0.22, 0.36, 0.32))}
-        <geom type="box" size="0.11 0.18 0.16" pos="0 0 0.18" {COL} rgba="0.8 0.8 0.82 1"/>
+        <geom type="box" size="0.11 0.18 0.16" pos="0 0 0.18" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
         <site name="torso_imu" pos="0 0 0.2" size="0.01"/>
         {arm("left", 1.0)}
         {arm("right", -1.0)}
@@ -213,7 +219,7 @@ def robot_xml(pelvis_z: float, stand_qpos: str) -> str:
           <body name="head" pos="0 0 0.05">
             {joint("neck_tilt", (0, 1, 0), NECK["neck_tilt"])}
             {inertial((0.01, 0, 0.07), 2.5, (0.01, 0.01, 0.01))}
-            <geom name="head" type="sphere" size="0.1" pos="0.01 0 0.07" {COL} rgba="0.8 0.8 0.82 1"/>
+            <geom name="head" type="sphere" size="0.1" pos="0.01 0 0.07" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
             <geom type="box" size="0.03 0.08 0.025" pos="0.09 0 0.08" {VIS} rgba="0.1 0.1 0.1 1"/>
           </body>
         </body>

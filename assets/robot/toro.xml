@@ -13,7 +13,7 @@
     <body name="pelvis" pos="0 0 1.000000">
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="12" diaginertia="0.1125 0.0625 0.13"/>
-      <geom type="box" size="0.1 0.15 0.075" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+      <geom type="box" size="0.1 0.15 0.075" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
       <site name="pelvis_imu" pos="0 0 0" size="0.01"/>
       
       <body name="left_hip_yaw_link" pos="0 0.1 -0.1">
@@ -27,11 +27,11 @@
           <body name="left_thigh" pos="0 0 0">
             <joint name="left_hip_pitch" axis="0 1 0" range="-2 0.7" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
             <inertial pos="0 0 -0.17" mass="6.5" diaginertia="0.103512 0.103512 0.015925"/>
-            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
             <body name="left_shank" pos="0 0 -0.42">
               <joint name="left_knee" axis="0 1 0" range="0 2.4" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
               <inertial pos="0 0 -0.16" mass="3.8" diaginertia="0.0587337 0.0587337 0.0057475"/>
-              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
               <body name="left_ankle_pitch_link" pos="0 0 -0.42">
                 <joint name="left_ankle_pitch" axis="0 1 0" range="-1 0.8" armature="0.05" damping="0.5" actuatorfrcrange="-130 130"/>
                 <inertial pos="0 0 0" mass="0.6" diaginertia="0.00036 0.00036 0.00036"/>
@@ -63,11 +63,11 @@
           <body name="right_thigh" pos="0 0 0">
             <joint name="right_hip_pitch" axis="0 1 0" range="-2 0.7" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
             <inertial pos="0 0 -0.17" mass="6.5" diaginertia="0.103512 0.103512 0.015925"/>
-            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
             <body name="right_shank" pos="0 0 -0.42">
               <joint name="right_knee" axis="0 1 0" range="0 2.4" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
               <inertial pos="0 0 -0.16" mass="3.8" diaginertia="0.0587337 0.0587337 0.0057475"/>
-              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
               <body name="right_ankle_pitch_link" pos="0 0 -0.42">
                 <joint name="right_ankle_pitch" axis="0 1 0" range="-1 0.8" armature="0.05" damping="0.5" actuatorfrcrange="-130 130"/>
                 <inertial pos="0 0 0" mass="0.6" diaginertia="0.00036 0.00036 0.00036"/>
@@ -90,7 +90,7 @@
       <body name="torso" pos="0 0 0.11">
         <joint name="torso_yaw" axis="0 0 1" range="-1 1" armature="0.05" damping="0.5" actuatorfrcrange="-100 100"/>
         <inertial pos="0 0 0.18" mass="19.2" diaginertia="0.3712 0.24128 0.2848"/>
-        <geom type="box" size="0.11 0.18 0.16" pos="0 0 0.18" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+        <geom type="box" size="0.11 0.18 0.16" pos="0 0 0.18" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
         <site name="torso_imu" pos="0 0 0.2" size="0.01"/>
         
         <body name="left_shoulder_pitch_link" pos="0 0.22 0.31">
@@ -104,11 +104,11 @@
             <body name="left_upper_arm" pos="0 0 -0.08">
               <joint name="left_shoulder_yaw" axis="0 0 1" range="-1.8 1.8" armature="0.02" damping="0.3" actuatorfrcrange="-40 40"/>
               <inertial pos="0 0 -0.1" mass="2" diaginertia="0.00907917 0.00907917 0.002025"/>
-              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" contype="1" conaffinity="2" rgba="0.8 0.8 0.82 1"/>
               <body name="left_forearm" pos="0 0 -0.22">
                 <joint name="left_elbow" axis="0 1 0" range="-2.3 0" armature="0.02" damping="0.3" actuatorfrcrange="-40 40"/>
                 <inertial pos="0 0 -0.12" mass="1.3" diaginertia="0.00676 0.00676 0.00104"/>
-                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" contype="1" conaffinity="2" rgba="0.8 0.8 0.82 1"/>
                 <body name="left_wrist_yaw_link" pos="0 0 -0.26">
                   <joint name="left_wrist_yaw" axis="0 0 1" range="-1.8 1.8" armature="0.01" damping="0.2" actuatorfrcrange="-20 20"/>
                   <inertial pos="0 0 0" mass="0.5" diaginertia="0.000219792 0.000219792 0.00030625"/>
@@ -116,7 +116,7 @@
                   <body name="left_hand" pos="0 0 -0.03">
                     <joint name="left_wrist_pitch" axis="0 1 0" range="-1 1" armature="0.01" damping="0.2" actuatorfrcrange="-20 20"/>
                     <inertial pos="0 0 -0.06" mass="0.6" diaginertia="0.001125 0.0008 0.000485"/>
-                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" contype="1" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
+                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" contype="1" conaffinity="2" rgba="0.3 0.3 0.35 1"/>
                   </body>
                 </body>
               </body>
@@ -135,11 +135,11 @@
             <body name="right_upper_arm" pos="0 0 -0.08">
               <joint name="right_shoulder_yaw" axis="0 0 1" range="-1.8 1.8" armature="0.02" damping="0.3" actuatorfrcrange="-40 40"/>
               <inertial pos="0 0 -0.1" mass="2" diaginertia="0.00907917 0.00907917 0.002025"/>
-              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.045" contype="1" conaffinity="2" rgba="0.8 0.8 0.82 1"/>
               <body name="right_forearm" pos="0 0 -0.22">
                 <joint name="right_elbow" axis="0 1 0" range="-2.3 0" armature="0.02" damping="0.3" actuatorfrcrange="-40 40"/>
                 <inertial pos="0 0 -0.12" mass="1.3" diaginertia="0.00676 0.00676 0.00104"/>
-                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.22" size="0.04" contype="1" conaffinity="2" rgba="0.8 0.8 0.82 1"/>
                 <body name="right_wrist_yaw_link" pos="0 0 -0.26">
                   <joint name="right_wrist_yaw" axis="0 0 1" range="-1.8 1.8" armature="0.01" damping="0.2" actuatorfrcrange="-20 20"/>
                   <inertial pos="0 0 0" mass="0.5" diaginertia="0.000219792 0.000219792 0.00030625"/>
@@ -147,7 +147,7 @@
                   <body name="right_hand" pos="0 0 -0.03">
                     <joint name="right_wrist_pitch" axis="0 1 0" range="-1 1" armature="0.01" damping="0.2" actuatorfrcrange="-20 20"/>
                     <inertial pos="0 0 -0.06" mass="0.6" diaginertia="0.001125 0.0008 0.000485"/>
-                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" contype="1" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
+                    <geom type="box" size="0.02 0.045 0.06" pos="0 0 -0.06" contype="1" conaffinity="2" rgba="0.3 0.3 0.35 1"/>
                   </body>
                 </body>
               </body>
@@ -161,7 +161,7 @@
           <body name="head" pos="0 0 0.05">
             <joint name="neck_tilt" axis="0 1 0" range="-0.6 0.8" armature="0.01" damping="0.1" actuatorfrcrange="-10 10"/>
             <inertial pos="0.01 0 0.07" mass="2.5" diaginertia="0.01 0.01 0.01"/>
-            <geom name="head" type="sphere" size="0.1" pos="0.01 0 0.07" contype="1" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+            <geom name="head" type="sphere" size="0.1" pos="0.01 0 0.07" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
             <geom type="box" size="0.03 0.08 0.025" pos="0.09 0 0.08" contype="0" conaffinity="0" group="1" rgba="0.1 0.1 0.1 1"/>
           </body>
         </body>
