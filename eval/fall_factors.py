@@ -129,6 +129,7 @@ CUT_LANDING_S = 0.25
 _ARM: dict[str, Any] = {"arm_reflex": (400.0, 100.0), "arm_reflex_deadzone_deg": 3.0, "arm_stiffness": 10.0}
 """The arm reflex of ``arm_torque_dz3`` (``ArmReflexConfig``'s defaults, the env's ``arm`` = 1)."""
 _ARM_X2 = {**_ARM, "arm_reflex": (800.0, 200.0)}
+"""``_ARM`` with both gains doubled."""
 
 VARIANTS: dict[str, Variant] = {
     "baseline": Variant("the course as registered, zero action"),

@@ -87,6 +87,7 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--activation", "gelu"], "activation"), (["--net-arch", "0"], "net_arch"),
     (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
     (["--init-action", "1", "1"], "init_action"), (["--sde-sample-freq", "-2"], "sde_sample_freq"),
+    (["--sde-sample-freq", "0"], "sde_sample_freq"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
 ])
@@ -284,6 +285,8 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
         ppo.train(ppo.config_from_args([*TINY, "--out", str(out)]))
     with pytest.raises(ppo.RunError, match="net_arch"):
         ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--net-arch", "8"]))
+    with pytest.raises(ppo.RunError, match="use_sde"):  # gSDE has another std parameter: a new network
+        ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--use-sde"]))
 
     # resume: the saved config, a new total; in-process envs this time (the layout of the envs may change)
     run_train("--out", str(out), "--resume", "--total-timesteps", "3072", "--vec-env", "dummy",

@@ -180,6 +180,9 @@ class TrainConfig:
             check_range(o, "net_arch", width, 1, 4096)
         check_choice(o, "activation", self.activation, tuple(ACTIVATIONS))
         check_range(o, "log_std_init", self.log_std_init, -10.0, 2.0)
+        if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
+            raise ValueError(f"{o}.sde_sample_freq = {self.sde_sample_freq}: must be -1 (once per rollout) "
+                             "or at least 1")
         check_range(o, "sde_sample_freq", self.sde_sample_freq, -1, 10**7)
         for name in ("use_sde", "zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
             check_choice(o, name, getattr(self, name), (False, True))
@@ -288,8 +291,8 @@ def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     return dataclasses.replace(base, **given)
 
 
-FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "init_action",
-                    "norm_obs", "norm_reward", "clip_obs")
+FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "use_sde",
+                    "init_action", "norm_obs", "norm_reward", "clip_obs")
 """Fields a resumed run cannot change (the network and the meaning of its inputs and outputs)."""
 
 

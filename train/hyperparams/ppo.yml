@@ -20,6 +20,8 @@ toro_gym/WalkMixed-v0: &walk
   vf_coef: 0.5
   max_grad_norm: 0.5
   target_kl: 0.03
+  use_sde: false
+  sde_sample_freq: -1
   policy_kwargs: "dict(
                     net_arch=dict(pi=[64, 64], vf=[64, 64]),
                     activation_fn=nn.Tanh,
