@@ -21,8 +21,8 @@ sphere-topped tiles) and its limits (a tilt dead band below ~10-25 % of the tipp
 that varies by 1.6x with the sole's position over the grid).
 
 Contact conventions: terrain geoms use contype=0, conaffinity=1 (they collide with the robot's
-contype=1 geoms and never with each other) and priority=1, so the contact takes its friction, condim,
-solref and solimp from the terrain. ``spec.option`` is left untouched; tile springs read
+geoms whose contype has bit 1, and never with each other) and priority=1, so the contact takes its
+friction, condim, solref and solimp from the terrain. ``spec.option`` is left untouched; tile springs read
 ``spec.option.timestep`` and ``spec.option.gravity`` (set by the robot MJCF before ``add_terrain``).
 """
 
