@@ -180,10 +180,9 @@ class TrainConfig:
             check_range(o, "net_arch", width, 1, 4096)
         check_choice(o, "activation", self.activation, tuple(ACTIVATIONS))
         check_range(o, "log_std_init", self.log_std_init, -10.0, 2.0)
-        if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
-            raise ValueError(f"{o}.sde_sample_freq = {self.sde_sample_freq}: must be -1 (once per rollout) "
-                             "or at least 1")
         check_range(o, "sde_sample_freq", self.sde_sample_freq, -1, 10**7)
+        if self.sde_sample_freq == 0:
+            raise ValueError(f"{o}.sde_sample_freq = 0: must be -1 (once per rollout) or at least 1")
         for name in ("use_sde", "zero_init_action", "norm_obs", "norm_reward", "progress_bar"):
             check_choice(o, name, getattr(self, name), (False, True))
         if self.init_action:
