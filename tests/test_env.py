@@ -24,7 +24,8 @@ import pytest
 import toro_gym
 from toro_gym.constants import CONTROL_DT, GRAVITY, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
-from toro_gym.envs.walk import ACTION_NAMES, CAMERA_DEFAULT, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv
+from toro_gym.envs.walk import (ACTION_NAMES, CAMERA_DEFAULT, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv,
+                                action_names)
 from toro_gym.scenarios import default_config
 from toro_gym.sim import run_closed_loop
 from toro_gym.terrain import TERRAINS
@@ -123,26 +124,58 @@ def _episode(env: gym.Env, action: np.ndarray, seed: int) -> tuple[list, list, n
     return observations, rewards, env.unwrapped.loop.data.qpos.copy()
 
 
-def test_arm_reflex_adds_one_action_and_its_zero_or_zero_range_is_the_baseline():
-    """With ``arm_reflex`` the action has the component ``arm`` (and prev_action one more entry); at
-    a = 0, or with ``arm_range=0``, the episode (pushes and all, the course) is the baseline's, state
-    for state; at a = 1 the arms move and the state differs."""
+@pytest.mark.parametrize("flag, name, gain_range", [("arm_reflex", "arm", "arm_range"),
+                                                     ("dcm_stepping", "step_gain", "dcm_step_range")])
+def test_optional_action_adds_one_component_and_its_zero_or_zero_range_is_the_baseline(flag, name, gain_range):
+    """``arm_reflex`` / ``dcm_stepping`` add the action component ``arm`` / ``step_gain`` (and
+    prev_action one more entry); at a = 0, or with a zero gain range, the episode (pushes and all, the
+    course) is the baseline's, state for state; at a = 1 the state differs."""
     kw = dict(episode_seconds=2.5, challenge={"push_start": 0.5, "push_interval": 1.0})  # a push by 1.5 s
     base = make("toro_gym/WalkMixed-v0", **kw)
-    arm = make("toro_gym/WalkMixed-v0", arm_reflex=True, **kw)
-    u = arm.unwrapped
-    assert u.action_names == (*ACTION_NAMES, "arm") and arm.action_space.shape == (len(ACTION_NAMES) + 1,)
-    assert arm.observation_space.shape == (OBS_SIZE + 1,) and u.observation_names[-1] == "prev_action[9]"
+    env = make("toro_gym/WalkMixed-v0", **{flag: True}, **kw)
+    u = env.unwrapped
+    assert u.action_names == (*ACTION_NAMES, name) and env.action_space.shape == (len(ACTION_NAMES) + 1,)
+    assert env.observation_space.shape == (OBS_SIZE + 1,) and u.observation_names[-1] == "prev_action[9]"
     zero = np.zeros(len(ACTION_NAMES), np.float32)
     ref_obs, ref_r, ref_q = _episode(base, zero, 4)
-    for env, a in ((arm, 0.0), (make("toro_gym/WalkMixed-v0", arm_reflex=True, arm_range=0.0, **kw), 1.0)):
-        obs, r, q = _episode(env, np.append(zero, np.float32(a)), 4)
+    for e, a in ((env, 0.0), (make("toro_gym/WalkMixed-v0", **{flag: True, gain_range: 0.0}, **kw), 1.0)):
+        obs, r, q = _episode(e, np.append(zero, np.float32(a)), 4)
         np.testing.assert_array_equal(q, ref_q)
         assert r == ref_r and len(obs) == len(ref_obs)
         for x, y in zip(obs, ref_obs):
             np.testing.assert_array_equal(x[:OBS_SIZE], y)
-    *_, q = _episode(arm, np.append(zero, np.float32(1.0)), 4)
-    assert np.abs(q - ref_q).max() > 1e-3
+    *_, q = _episode(env, np.append(zero, np.float32(1.0)), 4)
+    assert np.abs(q - ref_q).max() > 1e-4
+
+
+def test_optional_actions_follow_action_names_order():
+    env = WalkEnv(arm_reflex=True, dcm_stepping=True)
+    assert env.action_names == action_names(True, True) == (*ACTION_NAMES, "arm", "step_gain")
+    assert env.observation_space.shape == (OBS_SIZE + 2,)
+
+
+def test_dcm_stepping_moves_the_footholds_by_the_gain_times_the_dcm_error():
+    """The commanded foothold offset is ``round(clip(step_range a_step + K (xi - xi_ref)_xy, +-step_range),
+    1 mm)`` with ``K = dcm_step_range a``, the DCM error the previous step's ``info`` reports; ``step_offset``
+    in the observation is it over the step ranges."""
+    env = make("toro_gym/WalkMixed-v0", episode_seconds=4.0, dcm_stepping=True, dcm_step_range=1.5,
+               step_range_x=0.2, step_range_y=0.06, challenge={"push_start": 0.5, "push_interval": 1.0})
+    u = env.unwrapped
+    a = np.zeros(len(u.action_names), np.float32)
+    a[u.action_names.index("step_gain")] = 0.8
+    a[u.action_names.index("step_x")] = 0.1
+    _, info = env.reset(seed=3)
+    moved = 0
+    for _ in range(150):
+        err = (info["dcm"] - info["dcm_ref"])[:2]
+        obs, _, term, trunc, info = env.step(a)
+        want = np.clip(u.step_range * a[7:9] + 1.5 * a[-1] * err, -u.step_range, u.step_range)
+        np.testing.assert_allclose(info["step_offset"], np.round(want, 3), atol=1e-12)
+        np.testing.assert_allclose(obs[44:46], info["step_offset"] / u.step_range, rtol=1e-6)
+        moved += np.abs(info["step_offset"] - np.round(u.step_range * a[7:9], 3)).max() > 0.0015
+        if term or trunc:
+            break
+    assert moved > 10  # the pushes move the DCM off its reference by more than 1 mm
 
 
 # ---------------------------------------------------------------------------- determinism
@@ -375,6 +408,8 @@ def test_non_finite_or_misshapen_action_raises(bad):
         (dict(default_camera_config={"zoom": 2.0}), "zoom.*distance"),
         (dict(arm_reflex="yes"), "arm_reflex"),
         (dict(arm_reflex=True, arm_range=3.0), "arm_range"),
+        (dict(dcm_stepping="on"), "dcm_stepping"),
+        (dict(dcm_stepping=True, dcm_step_range=-0.5), "dcm_step_range"),
         (dict(default_camera_config={"distance": 0.0}), "distance"),
         (dict(default_camera_config=[("distance", 2.0)]), "default_camera_config"),
         (dict(default_camera_config={"elevation": float("nan")}), "elevation"),

@@ -90,10 +90,18 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--sde-sample-freq", "0"], "sde_sample_freq"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
+    (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}', "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()],
+     "init_action has 10 values: needs one per action component, 11"),
 ])
 def test_invalid_options_name_the_field(argv, field):
     with pytest.raises(ValueError, match=rf"TrainConfig\.{field}"):
         ppo.config_from_args(argv)
+
+
+def test_init_action_takes_one_value_per_component_of_the_env_flags():
+    cfg = ppo.config_from_args(["--env-kwargs", '{"dcm_stepping": true}', "--init-action",
+                                *"0 0 0 0 0 0 0 0 0 0.8".split()])
+    assert cfg.init_action[-1] == 0.8  # step_gain: 10 components without arm
 
 
 def test_integer_fields_reject_floats_from_json():

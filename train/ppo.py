@@ -46,7 +46,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 import toro_gym
 from toro_gym._validate import check_choice, check_range
 from toro_gym.envs.vector import EnvFactory, available_cores
-from toro_gym.envs.walk import ACTION_NAMES, ARM_ACTION_NAMES, REWARD_TERMS
+from toro_gym.envs.walk import OPTIONAL_ACTIONS, REWARD_TERMS, action_names
 
 ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 CHECKPOINT_PREFIX = "ppo"
@@ -56,7 +56,7 @@ CONFIG_FILE = "config.json"
 EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C / SIGTERM (the checkpoint is saved first), as a shell reports SIGINT."""
 POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_x", "step_range_y",
-                     "retime_swing", "arm_reflex", "arm_range")
+                     "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range")
 """Env arguments that define what an action and an observation mean: an evaluation must reuse the
 training run's values (the reward weights, terrain and challenge it may change)."""
 
@@ -188,9 +188,10 @@ class TrainConfig:
         if self.init_action:
             if not self.zero_init_action:
                 raise ValueError(f"{o}.init_action = {list(self.init_action)}: needs zero_init_action")
-            if len(self.init_action) not in (len(ACTION_NAMES), len(ARM_ACTION_NAMES)):
+            names = action_names(*(bool(self.env_kwargs.get(flag)) for flag in OPTIONAL_ACTIONS))
+            if self.env_id in toro_gym.ENV_IDS and len(self.init_action) != len(names):
                 raise ValueError(f"{o}.init_action has {len(self.init_action)} values: needs one per action "
-                                 f"component ({', '.join(ACTION_NAMES)}; and arm with the env's arm_reflex)")
+                                 f"component, {len(names)} ({', '.join(names)})")
             for a in self.init_action:
                 check_range(o, "init_action", a, -1.0, 1.0)
         check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
@@ -504,6 +505,9 @@ class WalkMetricsCallback(BaseCallback):
     Usable from rl_zoo3 (``callback: train.ppo.WalkMetricsCallback``)."""
 
     def _on_training_start(self) -> None:
+        env = self.training_env
+        # not a WalkEnv: the components are numbered
+        self._names = tuple(env.get_attr("action_names", [0])[0]) if env.has_attr("action_names") else ()
         layout = {"walking": {
             "fall rate": ["Multiline", ["walk/fall_rate", "eval/fall_rate"]],
             "distance, m": ["Multiline", ["walk/distance_m", "eval/distance_m"]],
@@ -552,8 +556,7 @@ class WalkMetricsCallback(BaseCallback):
         rec = self.logger.record
         if self._n:
             mean_abs = self._abs / self._n
-            names = next((n for n in (ACTION_NAMES, ARM_ACTION_NAMES) if len(n) == mean_abs.size),
-                         range(mean_abs.size))
+            names = self._names if len(self._names) == mean_abs.size else range(mean_abs.size)
             for name, v in zip(names, mean_abs):
                 rec(f"walk/residual_abs/{name}", float(v))
             rec("walk/residual_abs_mean", float(mean_abs.mean()))

@@ -8,6 +8,8 @@ from toro_gym.envs.walk import (
     REWARD_TERMS,
     ChallengeConfig,
     WalkEnv,
+    action_names,
 )
 
-__all__ = ["ACTION_NAMES", "NOISE_PROFILE", "OBS_FIELDS", "REWARD_TERMS", "ChallengeConfig", "WalkEnv"]
+__all__ = ["ACTION_NAMES", "NOISE_PROFILE", "OBS_FIELDS", "REWARD_TERMS", "ChallengeConfig", "WalkEnv",
+           "action_names"]

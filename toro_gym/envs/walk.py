@@ -36,8 +36,16 @@ from toro_gym.terrain import TERRAINS
 ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS), "step_x", "step_y")
 """Action components, in order: the two timing residuals, one log-multiplier per MPC weight group,
 then the (forward, left) offset of the upcoming footholds."""
-ARM_ACTION_NAMES: tuple[str, ...] = (*ACTION_NAMES, "arm")
-"""The action components with ``arm_reflex=True``: ``ACTION_NAMES`` and the arm reflex's gain."""
+OPTIONAL_ACTIONS: dict[str, str] = {"arm_reflex": "arm", "dcm_stepping": "step_gain"}
+"""The env flags that add an action component, and its name, in the order they follow ``ACTION_NAMES``."""
+
+
+def action_names(arm_reflex: bool = False, dcm_stepping: bool = False) -> tuple[str, ...]:
+    """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, then
+    ``step_gain`` with ``dcm_stepping``."""
+    flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping}
+    return (*ACTION_NAMES, *(name for flag, name in OPTIONAL_ACTIONS.items() if flags[flag]))
+
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("gravity_torso", 3), ("angvel_torso", 3), ("com_err", 3), ("dcm_err", 3), ("com_vel", 3), ("angmom", 3),
@@ -233,6 +241,7 @@ class WalkEnv(gym.Env):
     | 7     | step_x   | forward offset of the upcoming footholds, step_range_x a          | m    |
     | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
     | 9     | arm      | with ``arm_reflex=True`` only: the arm reflex's gain g = arm_range a | - |
+    | 9/10  | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping gain K = dcm_step_range a | - |
 
     ``arm`` (``toro_gym.control.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -240,6 +249,13 @@ class WalkEnv(gym.Env):
     task's ``k_pose`` at g = 0 (the unmodified controller) to ``ArmReflexConfig.stiffness`` at |g| = 1,
     so the torque lasts (for |g| > 1 it is clamped at 0). Set every env step from the true torso state;
     a negative gain is the opposite reflex.
+
+    ``step_gain`` (DCM stepping, not in the paper; the foot-placement feedback of capture-point and
+    DCM walking controllers): the foothold offset becomes ``clip(step_range a_step + K (xi - xi_ref)_xy,
+    -step_range, step_range)`` (xi the DCM estimate, at the start of the env step), so the feet land
+    where the DCM has drifted and the VRP over them catches it. It is the ``dcm_foothold_k1_wide``
+    rule of ``eval.fall_factors`` at K = 1 (with its step ranges 0.2 / 0.06 m); K = 0 (a = 0) is the
+    unmodified controller.
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
     current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
@@ -257,7 +273,7 @@ class WalkEnv(gym.Env):
     action lands on a solve).
 
     ## Observation space
-    ``Box(-100, 100, (55,), float32)`` (56 with ``arm_reflex``), always finite: proprioceptive and
+    ``Box(-100, 100, (55,), float32)`` (one more per optional action: ``arm``, ``step_gain``), always finite: proprioceptive and
     controller-internal quantities only, no terrain knowledge. Component names in ``observation_names``.
 
     | index | name           | size | meaning, frame, scaling                                        |
@@ -278,7 +294,7 @@ class WalkEnv(gym.Env):
     | 37    | timing         | 2    | commanded (t_ss, t_ds) as (t / t_nom - 1) / timing_range       |
     | 39    | weights        | 5    | log10(MPC weight multipliers) / weight_decades                 |
     | 44    | step_offset    | 2    | commanded foothold offset / (step_range_x, step_range_y)       |
-    | 46    | prev_action    | 9    | the previous (clipped) action (10 with arm_reflex)             |
+    | 46    | prev_action    | 9    | the previous (clipped) action (one per action component)      |
 
     Feet blocks are (left, right); m = 76.4 kg, g = 9.81 m/s^2. CoM, DCM and momentum are the
     controller's estimates (sensor noise included); the wrench is ``ClosedLoop.ft_wrench`` (ground
@@ -334,6 +350,8 @@ class WalkEnv(gym.Env):
     | default_camera_config | None | dict, CAMERA_DEFAULT's keys | rgb_array camera (tracks the pelvis) |
     | arm_reflex      | False   | bool                          | adds the action component ``arm``        |
     | arm_range       | 1.0     | [0, 2]                        | the arm reflex's gain g = arm_range a    |
+    | dcm_stepping    | False   | bool                          | adds the action component ``step_gain``  |
+    | dcm_step_range  | 1.0     | [0, 2]                        | the DCM stepping gain K = dcm_step_range a |
 
     ``default_camera_config`` (as in Gymnasium's MuJoCo envs) overrides ``CAMERA_DEFAULT``: ``distance``
     in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg. It sets the
@@ -374,6 +392,8 @@ class WalkEnv(gym.Env):
         default_camera_config: Mapping[str, float] | None = None,
         arm_reflex: bool = False,
         arm_range: float = 1.0,
+        dcm_stepping: bool = False,
+        dcm_step_range: float = 1.0,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -390,6 +410,8 @@ class WalkEnv(gym.Env):
         check_choice(o, "retime_swing", retime_swing, (False, True))
         check_choice(o, "arm_reflex", arm_reflex, (False, True))
         check_range(o, "arm_range", arm_range, 0.0, 2.0)
+        check_choice(o, "dcm_stepping", dcm_stepping, (False, True))
+        check_range(o, "dcm_step_range", dcm_step_range, 0.0, 2.0)
         check_choice(o, "timing_info", timing_info, (False, True))
         if blas_threads is not None:
             if not isinstance(blas_threads, (int, np.integer)) or isinstance(blas_threads, bool):
@@ -433,7 +455,11 @@ class WalkEnv(gym.Env):
         self.arm_reflex = arm_reflex
         self.arm_range = float(arm_range)
         self.arm_config = ArmReflexConfig()
-        self.action_names = ARM_ACTION_NAMES if arm_reflex else ACTION_NAMES
+        self.dcm_stepping = dcm_stepping
+        self.dcm_step_range = float(dcm_step_range)
+        self.action_names = action_names(arm_reflex, dcm_stepping)
+        self._i_arm = self.action_names.index("arm") if arm_reflex else None
+        self._i_step_gain = self.action_names.index("step_gain") if dcm_stepping else None
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
                        for name, n in OBS_FIELDS)
         self.observation_names = tuple(
@@ -585,10 +611,18 @@ class WalkEnv(gym.Env):
 
     def _apply_action(self, a: np.ndarray) -> None:
         """Timing and foothold residuals (replan only when the rounded commands change), weight
-        multipliers and the arm reflex's gain."""
+        multipliers, the DCM stepping and arm reflex gains."""
         loop = self.loop
         n_cmd = np.rint(self._t_nominal * (1.0 + self.timing_range * a[0:2]) / CONTROL_DT).astype(int)
-        offset = np.round(self.step_range * a[7:9], 3)
+        step = self.step_range * a[7:9]
+        if self._i_step_gain is not None:
+            # the env's plans walk along +x (default_config has no turn): the world frame is every
+            # step's heading frame, in which the offset is given
+            dyn = loop.dyn
+            k = self.dcm_step_range * float(a[self._i_step_gain])
+            step = np.clip(step + k * (dyn.x_c[:2] + loop.wbc.b * dyn.xd_c[:2] - loop.sample.dcm[:2]),
+                           -self.step_range, self.step_range)
+        offset = np.round(step, 3)
         if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
             loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
                                   retime_current=self.retime_swing)
@@ -598,7 +632,7 @@ class WalkEnv(gym.Env):
         if loop.mpc is not None:
             loop.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, self._mult.tolist())))
         if self.arms is not None:
-            g, c = self.arm_range * float(a[9]), self.arm_config
+            g, c = self.arm_range * float(a[self._i_arm]), self.arm_config
             k_pose = loop.cfg.wbc.k_pose
             stiffness = max(0.0, k_pose - abs(g) * (k_pose - c.stiffness))  # k_pose at g = 0: the baseline
             self.arms.update(loop, g * c.k_p, g * c.k_d, c.deadzone_deg, stiffness)
