@@ -24,8 +24,15 @@ import pytest
 import toro_gym
 from toro_gym.constants import CONTROL_DT, GRAVITY, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
-from toro_gym.envs.walk import (ACTION_NAMES, CAMERA_DEFAULT, OBS_SIZE, REWARD_TERMS, ChallengeConfig, WalkEnv,
-                                action_names)
+from toro_gym.envs.walk import (
+    ACTION_NAMES,
+    CAMERA_DEFAULT,
+    OBS_SIZE,
+    REWARD_TERMS,
+    ChallengeConfig,
+    WalkEnv,
+    action_names,
+)
 from toro_gym.scenarios import default_config
 from toro_gym.sim import run_closed_loop
 from toro_gym.terrain import TERRAINS
@@ -126,7 +133,7 @@ def _episode(env: gym.Env, action: np.ndarray, seed: int) -> tuple[list, list, n
 
 @pytest.mark.parametrize("flag, name, gain_range", [("arm_reflex", "arm", "arm_range"),
                                                      ("dcm_stepping", "step_gain", "dcm_step_range")])
-def test_optional_action_adds_one_component_and_its_zero_or_zero_range_is_the_baseline(flag, name, gain_range):
+def test_optional_action_adds_one_component_and_its_zero_is_the_baseline(flag, name, gain_range):
     """``arm_reflex`` / ``dcm_stepping`` add the action component ``arm`` / ``step_gain`` (and
     prev_action one more entry); at a = 0, or with a zero gain range, the episode (pushes and all, the
     course) is the baseline's, state for state; at a = 1 the state differs."""

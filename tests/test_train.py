@@ -90,8 +90,8 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--sde-sample-freq", "0"], "sde_sample_freq"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
-    (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}', "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()],
-     "init_action has 10 values: needs one per action component, 11"),
+    (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}',
+      "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()], "init_action has 10 values: .* 11"),
 ])
 def test_invalid_options_name_the_field(argv, field):
     with pytest.raises(ValueError, match=rf"TrainConfig\.{field}"):

@@ -241,7 +241,8 @@ class WalkEnv(gym.Env):
     | 7     | step_x   | forward offset of the upcoming footholds, step_range_x a          | m    |
     | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
     | 9     | arm      | with ``arm_reflex=True`` only: the arm reflex's gain g = arm_range a | - |
-    | 9/10  | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping gain K = dcm_step_range a | - |
+    | 9, 10 | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping    | -    |
+    |       |          | gain K = dcm_step_range a                                          |      |
 
     ``arm`` (``toro_gym.control.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -273,8 +274,9 @@ class WalkEnv(gym.Env):
     action lands on a solve).
 
     ## Observation space
-    ``Box(-100, 100, (55,), float32)`` (one more per optional action: ``arm``, ``step_gain``), always finite: proprioceptive and
-    controller-internal quantities only, no terrain knowledge. Component names in ``observation_names``.
+    ``Box(-100, 100, (55,), float32)`` (one more per optional action: ``arm``, ``step_gain``), always
+    finite: proprioceptive and controller-internal quantities only, no terrain knowledge. Component
+    names in ``observation_names``.
 
     | index | name           | size | meaning, frame, scaling                                        |
     |-------|----------------|------|----------------------------------------------------------------|
