@@ -33,7 +33,7 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
     u = env.unwrapped
     loop, arms = u.loop, u.arms
     a = np.zeros(len(u.action_names), np.float32)
-    a[-1] = gain
+    a[u.action_names.index("arm")] = gain
     best: dict[str, float] = {}
     frame = None
     done = False

@@ -131,58 +131,73 @@ def _episode(env: gym.Env, action: np.ndarray, seed: int) -> tuple[list, list, n
     return observations, rewards, env.unwrapped.loop.data.qpos.copy()
 
 
-@pytest.mark.parametrize("flag, name, gain_range", [("arm_reflex", "arm", "arm_range"),
-                                                     ("dcm_stepping", "step_gain", "dcm_step_range")])
-def test_optional_action_adds_one_component_and_its_zero_is_the_baseline(flag, name, gain_range):
+_OPTIONAL_KW = dict(episode_seconds=2.5, challenge={"push_start": 0.5, "push_interval": 1.0})
+"""Short mixed-course episodes with a push by 1.5 s."""
+
+
+@pytest.mark.parametrize("flag, name, gain_range, moved", [
+    ("arm_reflex", "arm", "arm_range", 1e-3), ("dcm_stepping", "step_gain", "dcm_step_range", 1e-4)])
+def test_optional_action_adds_one_component_and_its_zero_is_the_baseline(flag, name, gain_range, moved):
     """``arm_reflex`` / ``dcm_stepping`` add the action component ``arm`` / ``step_gain`` (and
     prev_action one more entry); at a = 0, or with a zero gain range, the episode (pushes and all, the
     course) is the baseline's, state for state; at a = 1 the state differs."""
-    kw = dict(episode_seconds=2.5, challenge={"push_start": 0.5, "push_interval": 1.0})  # a push by 1.5 s
-    base = make("toro_gym/WalkMixed-v0", **kw)
-    env = make("toro_gym/WalkMixed-v0", **{flag: True}, **kw)
+    base = make("toro_gym/WalkMixed-v0", **_OPTIONAL_KW)
+    env = make("toro_gym/WalkMixed-v0", **{flag: True}, **_OPTIONAL_KW)
     u = env.unwrapped
     assert u.action_names == (*ACTION_NAMES, name) and env.action_space.shape == (len(ACTION_NAMES) + 1,)
     assert env.observation_space.shape == (OBS_SIZE + 1,) and u.observation_names[-1] == "prev_action[9]"
     zero = np.zeros(len(ACTION_NAMES), np.float32)
     ref_obs, ref_r, ref_q = _episode(base, zero, 4)
-    for e, a in ((env, 0.0), (make("toro_gym/WalkMixed-v0", **{flag: True, gain_range: 0.0}, **kw), 1.0)):
+    no_range = make("toro_gym/WalkMixed-v0", **{flag: True, gain_range: 0.0}, **_OPTIONAL_KW)
+    for e, a in ((env, 0.0), (no_range, 1.0)):
         obs, r, q = _episode(e, np.append(zero, np.float32(a)), 4)
         np.testing.assert_array_equal(q, ref_q)
         assert r == ref_r and len(obs) == len(ref_obs)
         for x, y in zip(obs, ref_obs):
             np.testing.assert_array_equal(x[:OBS_SIZE], y)
     *_, q = _episode(env, np.append(zero, np.float32(1.0)), 4)
-    assert np.abs(q - ref_q).max() > 1e-4
+    assert np.abs(q - ref_q).max() > moved
 
 
-def test_optional_actions_follow_action_names_order():
-    env = WalkEnv(arm_reflex=True, dcm_stepping=True)
-    assert env.action_names == action_names(True, True) == (*ACTION_NAMES, "arm", "step_gain")
-    assert env.observation_space.shape == (OBS_SIZE + 2,)
+def test_both_optional_actions_act_by_name():
+    """With both flags, ``arm`` is component 9 and ``step_gain`` 10 (``action_names``); each alone at 1
+    gives the episode of the env with its flag only, state for state."""
+    both = make("toro_gym/WalkMixed-v0", arm_reflex=True, dcm_stepping=True, **_OPTIONAL_KW)
+    assert both.unwrapped.action_names == action_names(True, True) == (*ACTION_NAMES, "arm", "step_gain")
+    assert both.observation_space.shape == (OBS_SIZE + 2,)
+    zero = np.zeros(len(ACTION_NAMES), np.float32)
+    for flag, one_hot in (("arm_reflex", (1.0, 0.0)), ("dcm_stepping", (0.0, 1.0))):
+        _, r, q = _episode(both, np.append(zero, np.float32(one_hot)), 4)
+        _, r_one, q_one = _episode(make("toro_gym/WalkMixed-v0", **{flag: True}, **_OPTIONAL_KW),
+                                   np.append(zero, np.float32(1.0)), 4)
+        np.testing.assert_array_equal(q, q_one)
+        assert r == r_one
 
 
 def test_dcm_stepping_moves_the_footholds_by_the_gain_times_the_dcm_error():
     """The commanded foothold offset is ``round(clip(step_range a_step + K (xi - xi_ref)_xy, +-step_range),
     1 mm)`` with ``K = dcm_step_range a``, the DCM error the previous step's ``info`` reports; ``step_offset``
-    in the observation is it over the step ranges."""
+    in the observation is it over the step ranges. Ranges of 1 cm, so that the clip is reached."""
     env = make("toro_gym/WalkMixed-v0", episode_seconds=4.0, dcm_stepping=True, dcm_step_range=1.5,
-               step_range_x=0.2, step_range_y=0.06, challenge={"push_start": 0.5, "push_interval": 1.0})
+               step_range_x=0.01, step_range_y=0.01, challenge={"push_start": 0.5, "push_interval": 1.0})
     u = env.unwrapped
     a = np.zeros(len(u.action_names), np.float32)
     a[u.action_names.index("step_gain")] = 0.8
-    a[u.action_names.index("step_x")] = 0.1
+    a[u.action_names.index("step_x")] = 0.3
+    k = 1.5 * float(a[-1])
     _, info = env.reset(seed=3)
-    moved = 0
+    moved = clipped = 0
     for _ in range(150):
         err = (info["dcm"] - info["dcm_ref"])[:2]
         obs, _, term, trunc, info = env.step(a)
-        want = np.clip(u.step_range * a[7:9] + 1.5 * a[-1] * err, -u.step_range, u.step_range)
+        want = np.clip(u.step_range * a[7:9] + k * err, -u.step_range, u.step_range)
         np.testing.assert_allclose(info["step_offset"], np.round(want, 3), atol=1e-12)
         np.testing.assert_allclose(obs[44:46], info["step_offset"] / u.step_range, rtol=1e-6)
         moved += np.abs(info["step_offset"] - np.round(u.step_range * a[7:9], 3)).max() > 0.0015
+        clipped += np.isclose(np.abs(info["step_offset"]), u.step_range).any()
         if term or trunc:
             break
-    assert moved > 10  # the pushes move the DCM off its reference by more than 1 mm
+    assert moved > 10 and clipped > 0  # the pushes move the DCM off its reference by more than 1 mm
 
 
 # ---------------------------------------------------------------------------- determinism

@@ -14,6 +14,7 @@ from scipy.stats import binomtest
 
 from eval import fall_factors
 from eval.fall_factors import (
+    ENV_ID,
     MIN_SOLE_GAP,
     VARIANTS,
     capture_target,
@@ -80,6 +81,35 @@ def test_the_envs_arm_action_at_full_gain_is_the_arm_torque_dz3_rule():
     c, v = ArmReflexConfig(), VARIANTS["arm_torque_dz3"]
     assert (c.k_p, c.k_d) == v.arm_reflex and c.deadzone_deg == v.arm_reflex_deadzone_deg
     assert c.stiffness == v.arm_stiffness
+
+
+def test_the_envs_step_gain_at_1_is_the_dcm_foothold_k1_wide_rule():
+    """``dcm_stepping`` with ``step_gain`` = 1 against the rule (:func:`dcm_foothold_action` of the
+    previous step's DCM error, K = 1, the variant's step ranges) on the foothold action of an env
+    without it: the same commanded offsets and the same episode, state for state."""
+    import gymnasium as gym
+
+    v = VARIANTS["dcm_foothold_k1_wide"]
+    kw = dict(episode_seconds=3.0, challenge={"push_start": 0.5, "push_interval": 1.0}, **v.env)
+    env = gym.make(ENV_ID, dcm_stepping=True, **kw)
+    rule = gym.make(ENV_ID, **kw)
+    a_env = np.zeros(len(ACTION_NAMES) + 1)
+    a_env[-1] = 1.0
+    a_rule = np.zeros(len(ACTION_NAMES))
+    _, info = env.reset(seed=5)
+    _, info_rule = rule.reset(seed=5)
+    offsets = []
+    for _ in range(150):
+        err = info_rule["dcm"] - info_rule["dcm_ref"]
+        a_rule[7:9] = dcm_foothold_action(err, v.dcm_foothold_gain, rule.unwrapped.step_range)
+        *_, term, trunc, info = env.step(a_env)
+        *_, info_rule = rule.step(a_rule)
+        np.testing.assert_array_equal(info["step_offset"], info_rule["step_offset"])
+        offsets.append(info["step_offset"])
+        if term or trunc:
+            break
+    np.testing.assert_array_equal(env.unwrapped.loop.data.qpos, rule.unwrapped.loop.data.qpos)
+    assert np.abs(offsets).max() > 0.005  # the pushes moved the footholds
 
 
 def test_predicted_foothold_is_the_dcm_error_at_touchdown_under_eq1():

@@ -188,7 +188,7 @@ class TrainConfig:
         if self.init_action:
             if not self.zero_init_action:
                 raise ValueError(f"{o}.init_action = {list(self.init_action)}: needs zero_init_action")
-            names = action_names(*(bool(self.env_kwargs.get(flag)) for flag in OPTIONAL_ACTIONS))
+            names = action_names(**{flag: bool(self.env_kwargs.get(flag)) for flag in OPTIONAL_ACTIONS})
             if self.env_id in toro_gym.ENV_IDS and len(self.init_action) != len(names):
                 raise ValueError(f"{o}.init_action has {len(self.init_action)} values: needs one per action "
                                  f"component, {len(names)} ({', '.join(names)})")

@@ -226,7 +226,8 @@ class WalkEnv(gym.Env):
     baseline --seconds S --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
 
     ## Action space
-    ``Box(-1, 1, (9,), float32)``; names in ``action_names``. Out-of-range components are clipped
+    ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex`` and ``dcm_stepping``); names
+    in ``action_names``. Out-of-range components are clipped
     (counted in ``info["action_clipped"]``); a non-finite or misshapen action raises ``ValueError``.
 
     | index | name     | effect (a = the action component)                                  | unit |
@@ -241,7 +242,7 @@ class WalkEnv(gym.Env):
     | 7     | step_x   | forward offset of the upcoming footholds, step_range_x a          | m    |
     | 8     | step_y   | leftward offset of the upcoming footholds, step_range_y a         | m    |
     | 9     | arm      | with ``arm_reflex=True`` only: the arm reflex's gain g = arm_range a | - |
-    | 9, 10 | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping    | -    |
+    | 9 or 10 | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping  | -    |
     |       |          | gain K = dcm_step_range a                                          |      |
 
     ``arm`` (``toro_gym.control.arm_reflex``, not in the paper): the shoulders are torqued against the
@@ -256,7 +257,7 @@ class WalkEnv(gym.Env):
     -step_range, step_range)`` (xi the DCM estimate, at the start of the env step), so the feet land
     where the DCM has drifted and the VRP over them catches it. It is the ``dcm_foothold_k1_wide``
     rule of ``eval.fall_factors`` at K = 1 (with its step ranges 0.2 / 0.06 m); K = 0 (a = 0) is the
-    unmodified controller.
+    unmodified controller; a negative K steps against the drift.
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
     current phase keeps its timing). With ``retime_swing=True`` the single-support time also applies
