@@ -2,7 +2,7 @@
 policy against it, with reports.
 
     python -m eval.demo [--out out/demo] [--seconds 12] [--terrains flat rough ...]
-                        [--policy assets/policies/ppo_mixed_arm/model.zip] [--episodes 2] [--no-policy]
+                        [--policy assets/policies/ppo_mixed_arm_dcm/model.zip] [--episodes 2] [--no-policy]
 
 1. For each terrain, the paper's experiment (:mod:`toro_gym.scenarios`, the baseline controller,
    seed 0): the rollout metrics (``<terrain>.json``), a rendered frame (``<terrain>.png``,
@@ -28,9 +28,9 @@ from toro_gym.scenarios import default_config  # noqa: E402
 from toro_gym.sim import run_closed_loop  # noqa: E402
 from toro_gym.terrain import TERRAINS  # noqa: E402
 
-SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed_arm" / "model.zip"
-"""The residual PPO policy shipped with the package (assets/policies/ppo_mixed_arm/; the earlier ppo_mixed
-without the arm reflex is kept beside it)."""
+SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed_arm_dcm" / "model.zip"
+"""The residual PPO policy shipped with the package (assets/policies/ppo_mixed_arm_dcm/: the arm reflex and
+DCM stepping; the earlier ppo_mixed_arm (the arm reflex only) and ppo_mixed (neither) are kept beside it)."""
 HELD_OUT_SEEDS = 20000
 """First evaluation seed: disjoint from the training envs' (0-3) and the training-time evaluation's
 (10000-10003)."""
