@@ -6,8 +6,9 @@ Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id
 settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
 ``reset(seed=seeds_from + i)`` for both the baseline (action 0) and the policy (deterministic actions
 of the model at ``--policy``, observations normalized by the VecNormalize statistics beside it, in
-eval mode). The env arguments that define actions and observations (policy_dt, timing_range,
-weight_decades) are the training run's, read from its config.json. Episodes run in ``--workers``
+eval mode). The env arguments that define actions and observations (``train.ppo.POLICY_ENV_KWARGS``:
+policy_dt, the residual ranges, the arm reflex and DCM stepping flags) are the training run's, read from
+its config.json. Episodes run in ``--workers``
 processes; the result depends only on the seeds, not on the worker count.
 
 The JSON is ``{terrain: {"baseline": {...}, "policy": {...}}}`` with ``fall_rate``, ``fall_rate_ci95``
