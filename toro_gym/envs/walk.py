@@ -621,10 +621,9 @@ class WalkEnv(gym.Env):
         if self._i_step_gain is not None:
             # the env's plans walk along +x (default_config has no turn): the world frame is every
             # step's heading frame, in which the offset is given
-            dyn = loop.dyn
             k = self.dcm_step_range * float(a[self._i_step_gain])
-            step = np.clip(step + k * (dyn.x_c[:2] + loop.wbc.b * dyn.xd_c[:2] - loop.sample.dcm[:2]),
-                           -self.step_range, self.step_range)
+            xi_err = self._dcm()[:2] - loop.sample.dcm[:2]
+            step = np.clip(step + k * xi_err, -self.step_range, self.step_range)
         offset = np.round(step, 3)
         if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
             loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
@@ -708,6 +707,11 @@ class WalkEnv(gym.Env):
         }
 
     # ------------------------------------------------------------------ observation and info
+    def _dcm(self) -> np.ndarray:
+        """The controller's DCM estimate ``xi = x_c + b xdot_c`` (paper eq. (1)), world, m."""
+        dyn = self.loop.dyn
+        return dyn.x_c + self.loop.wbc.b * dyn.xd_c
+
     def _observation(self) -> np.ndarray:
         loop, o, s = self.loop, self._obs, self._obs_slices
         d, dyn, ref = loop.data, loop.dyn, loop.sample
@@ -718,7 +722,7 @@ class WalkEnv(gym.Env):
         if sigma > 0:
             o[s["angvel_torso"]] += self.np_random.normal(0.0, sigma, 3)
         o[s["com_err"]] = 10.0 * (dyn.x_c - loop.com_ref)
-        o[s["dcm_err"]] = 10.0 * (dyn.x_c + loop.wbc.b * dyn.xd_c - ref.dcm)
+        o[s["dcm_err"]] = 10.0 * (self._dcm() - ref.dcm)
         o[s["com_vel"]] = dyn.h_g[0:3] / dyn.mass
         o[s["angmom"]] = 0.1 * dyn.h_g[3:6]
         for name, foot in (("wrench_left", LEFT), ("wrench_right", RIGHT)):
@@ -754,7 +758,7 @@ class WalkEnv(gym.Env):
             "sim_time_s": loop.t,
             "com_pos": dyn.x_c.copy(),
             "com_ref": loop.com_ref.copy(),
-            "dcm": dyn.x_c + loop.wbc.b * dyn.xd_c,
+            "dcm": self._dcm(),
             "dcm_ref": ref.dcm.copy(),
             "contact_left": bool(w[LEFT, 2] > _CONTACT_FZ),
             "contact_right": bool(w[RIGHT, 2] > _CONTACT_FZ),
