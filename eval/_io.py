@@ -8,6 +8,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread in this process (each CLI calls it first; env workers set their own through
+    ``WalkEnv(blas_threads=1)``): the controller's many small products only contend for threads, 10-100x
+    slower on a busy 2-core machine (docs/env.md)."""
+    threadpool_limits(1, user_api="blas")
+
 
 def emit_json(data: dict, path: Path | None) -> str:
     """Print ``data`` as indented JSON and, if ``path`` is given, write it there (folders created)."""

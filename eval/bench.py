@@ -19,13 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-from eval._io import emit_json
+from eval._io import emit_json, single_threaded_blas
 from eval.bench_env import env_figures
 from eval.bench_mpc import mpc_figures
 from eval.bench_planning import planning_figures
 from eval.bench_qp import qp_figures
-from toro_gym.control.arm_reflex import ArmReflex, ArmReflexConfig
+from toro_gym.command import Command
+from toro_gym.constants import CONTROL_DT
+from toro_gym.control.dynamics import CentroidalDynamics
 from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.robot import load_pinocchio_model
+from toro_gym.rules import arm_reflex
 from toro_gym.sim import ClosedLoop, SimConfig
 from toro_gym.terrain import TerrainConfig
 
@@ -60,19 +64,20 @@ def controller_figures(seconds: float) -> dict[str, float]:
     not per tick)."""
     gait = GaitConfig(step_length=0.15, n_steps=max(2, int(seconds) - 2), t_ss=0.7, t_ds=0.3)
     loop = ClosedLoop(SimConfig(gait=gait), seed=0)
+    st = loop.state
     n = int(seconds * 1000)
     ctrl = np.empty(n)
     qp = np.empty(n)
     t0 = time.perf_counter()
     for k in range(n):
         loop.tick()
-        ctrl[k] = loop.last_controller_us
-        qp[k] = loop.wbc.qp.solve_time_us
+        ctrl[k] = st.controller_us
+        qp[k] = st.qp_us
     wall = time.perf_counter() - t0
-    dyn_us, _ = _median_us(lambda: loop.dyn.update(loop.q, loop.v), 2000)
-    arms, c = ArmReflex(loop), ArmReflexConfig()  # last: it moves the arms' posture references
-    arm_us, _ = _median_us(lambda: arms.update(loop, c.k_p, c.k_d, c.deadzone_deg, c.stiffness), 2000)
-    solve = np.arange(n) % loop.mpc.every == 0  # the MPC's feedback phase runs on these ticks
+    dyn = CentroidalDynamics(load_pinocchio_model())  # the loop's stage, timed alone at the loop's state
+    dyn_us, _ = _median_us(lambda: dyn.update(st.q, st.v), 2000)
+    arm_us, _ = _median_us(lambda: arm_reflex(st, Command(), 1.0), 2000)
+    solve = np.arange(n) % round(loop.cfg.mpc.dt / CONTROL_DT) == 0  # the MPC's feedback phase runs here
     return {
         "controller_us_median": float(np.median(ctrl)),
         "controller_us_p99": float(np.percentile(ctrl, 99)),
@@ -91,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     p.add_argument("--no-env", action="store_true", help="skip the env throughput section (eval.bench_env)")
     args = p.parse_args(argv)
+    single_threaded_blas()
     ticks, seconds = (500, 3.0) if args.quick else (5000, 12.0)
     figures: dict[str, float | str] = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpu, "

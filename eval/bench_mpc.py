@@ -21,23 +21,16 @@ numpy, the figures are those of whatever BLAS threading the process has.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from eval._io import emit_json
+import numpy as np
 
-# Small dense BLAS calls and OpenBLAS worker threads contend on a loaded 2-core machine (the
-# condensed solve runs 30-100x slower with 2 threads); the loop is meant to run single-threaded.
-# Takes effect only if numpy is not imported yet (``python -m eval.bench_mpc``).
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import numpy as np  # noqa: E402
-
-from toro_gym.constants import CONTROL_DT, RIGHT, TOTAL_MASS  # noqa: E402
-from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig  # noqa: E402
-from toro_gym.estimation.momentum_kf import MomentumKF  # noqa: E402
+from eval._io import emit_json, single_threaded_blas
+from toro_gym.constants import CONTROL_DT, RIGHT, TOTAL_MASS
+from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
+from toro_gym.estimation.momentum_kf import MomentumKF
 
 
 def _median_us(fn: Callable[[], object], reps: int) -> float:
@@ -109,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reps", type=int, default=200, help="solves per figure (KF: 20x)")
     p.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = p.parse_args(argv)
+    single_threaded_blas()  # the condensed solve runs 30-100x slower with 2 threads on 2 busy cores
     emit_json(mpc_figures(args.reps), args.json)
     return 0
 

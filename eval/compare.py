@@ -22,22 +22,18 @@ a video of one policy episode on the mixed course.
 
 from __future__ import annotations
 
-import os
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the video (before mujoco loads)
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from eval._io import map_episodes  # noqa: E402
-from toro_gym import WALK_POLICY_DT, WALK_TERRAINS  # noqa: E402
-from toro_gym.constants import GRAVITY, TOTAL_MASS  # noqa: E402
+from eval._io import map_episodes, single_threaded_blas
+from toro_gym import WALK_POLICY_DT, WALK_TERRAINS
+from toro_gym.constants import GRAVITY, TOTAL_MASS
 
 KINDS = ("baseline", "policy")
 VIDEO_TERRAIN = "mixed"
@@ -357,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    single_threaded_blas()
     if args.episodes < 1:
         raise SystemExit(f"--episodes {args.episodes}: must be >= 1")
     if args.workers < 1:

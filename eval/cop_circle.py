@@ -33,11 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from eval._io import single_threaded_blas
 from toro_gym._validate import check_range
+from toro_gym.command import Command
 from toro_gym.constants import FOOT_LENGTH, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TOTAL_MASS
-from toro_gym.control import mpc
+from toro_gym.control import momentum_model
 from toro_gym.control.lipm import LIPMPreview, LIPMPreviewConfig
-from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
+from toro_gym.control.mpc import WEIGHT_GROUPS, MomentumMPC, MomentumMPCConfig
 
 P_FEET = np.array([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]])
 """Sole centres, world, LEFT=0 / RIGHT=1."""
@@ -99,10 +101,10 @@ def _playback(spec: CircleSpec, x0: np.ndarray, u: np.ndarray) -> dict[str, np.n
     and the CoP split at the stage's end."""
     n = len(u)
     p_feet = np.broadcast_to(P_FEET, (n, 2, 3))
-    x = mpc.momentum_rollout(x0, u, p_feet, spec.dt, spec.mass, spec.gravity)
-    cop = mpc.cop_nonlinear(x[1:, 0:3], u, p_feet, 0.0)
+    x = momentum_model.momentum_rollout(x0, u, p_feet, spec.dt, spec.mass, spec.gravity)
+    cop = momentum_model.cop_nonlinear(x[1:, 0:3], u, p_feet, 0.0)
     f_sum = u[:, 0:3] + u[:, 6:9]
-    kdot = mpc.momentum_rhs(x[1:], u, p_feet, spec.mass, spec.gravity)[:, 6:9]
+    kdot = momentum_model.momentum_rhs(x[1:], u, p_feet, spec.mass, spec.gravity)[:, 6:9]
     cop_ang = np.stack([-kdot[:, 1], kdot[:, 0]], axis=1) / f_sum[:, 2:3]
     return dict(x=x, cop=cop, cop_ang=cop_ang)
 
@@ -143,7 +145,7 @@ def momentum_mpc_circle(
     x0[2] = spec.com_height
     contact = np.ones((n, 2), bool)
     p_feet = np.broadcast_to(P_FEET, (n, 2, 3))
-    u_bar = mpc.nominal_wrenches(p_feet, contact, np.zeros((n, 2)), spec.mass, spec.gravity)
+    u_bar = momentum_model.nominal_wrenches(p_feet, contact, np.zeros((n, 2)), spec.mass, spec.gravity)
     ctrl = MomentumMPC(cfg)
     ctrl.set_weights(**{**MPC_MULTIPLIERS, "angmom": 1.0 if angmom_weight else 0.0})
     u = ctrl.solve(x0, cop_ref, np.tile(x0, (n, 1)), p_feet, contact, u_bar)
@@ -161,7 +163,7 @@ def lipm_circle(spec: CircleSpec) -> tuple[np.ndarray, dict, np.ndarray]:
     force = np.zeros((n, 3))
     force[:, 0:2] = spec.mass * (state[1 : n + 1, 1] - state[:n, 1]) / spec.dt
     force[:, 2] = spec.mass * spec.gravity
-    u = mpc.wrenches_for_cop(force, zmp_mid, P_FEET, np.array([True, True]))
+    u = momentum_model.wrenches_for_cop(force, zmp_mid, P_FEET, np.array([True, True]))
     x0 = np.zeros(9)
     x0[2] = spec.com_height
     t = spec.dt * (np.arange(n) + 0.5)  # a held interval's CoP stands for its middle
@@ -208,9 +210,11 @@ def closed_loop_circle(spec: CircleSpec, multipliers: dict[str, float] | None = 
     from toro_gym.sim import ClosedLoop, SimConfig, run_loop
 
     loop = ClosedLoop(SimConfig(), seed=0)
-    loop.mpc.mpc.set_weights(**multipliers)
-    c0 = loop.dyn.x_c.copy()
-    loop.reference = _CircleReference(loop.reference, spec, c0[0:2], c0[2] - loop.dyn.p_feet[:, 2].mean())
+    weights = {**dict.fromkeys(WEIGHT_GROUPS, 1.0), **multipliers}
+    loop.command(Command(mpc_weights=tuple(weights[g] for g in WEIGHT_GROUPS)))
+    st = loop.state
+    c0 = st.com_pos.copy()
+    loop.use_reference(lambda base: _CircleReference(base, spec, c0[0:2], c0[2] - st.feet_pos[:, 2].mean()))
     _, rec, _ = run_loop(loop, spec.duration_s)
     sel = rec.view("t") >= spec.circles_start_s
     err = np.linalg.norm(rec.view("cop")[sel] - rec.view("vrp_ref")[sel, 0:2], axis=1)
@@ -303,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--circles", type=int, default=2)
     p.add_argument("--no-closed-loop", action="store_true", help="skip the MuJoCo closed-loop run")
     args = p.parse_args(argv)
+    single_threaded_blas()
     result = run_cop_circle(
         args.radius_mm, args.period_s, args.com_height, args.circles,
         closed_loop=None if args.no_closed_loop else closed_loop_circle, plots_dir=args.plots,

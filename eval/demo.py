@@ -17,16 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from eval.figures import plot_tracking  # noqa: E402
-from toro_gym import ASSETS_DIR  # noqa: E402
-from toro_gym.scenarios import default_config  # noqa: E402
-from toro_gym.sim import run_closed_loop  # noqa: E402
-from toro_gym.terrain import TERRAINS  # noqa: E402
+from eval._io import single_threaded_blas
+from eval.figures import plot_tracking
+from toro_gym import ASSETS_DIR
+from toro_gym.scenarios import default_config
+from toro_gym.sim import run_closed_loop
+from toro_gym.terrain import TERRAINS
 
 SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed_arm_dcm" / "model.zip"
 """The residual PPO policy shipped with the package (assets/policies/ppo_mixed_arm_dcm/: the arm reflex and
@@ -86,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=2, help="compare: episodes per terrain and controller")
     p.add_argument("--no-policy", action="store_true", help="skip the policy comparison")
     args = p.parse_args(argv)
+    single_threaded_blas()
     args.out.mkdir(parents=True, exist_ok=True)
     import imageio.v2 as imageio
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from eval._io import single_threaded_blas
 from toro_gym.constants import CONTROL_DT
 from toro_gym.estimation.momentum_kf import LowPassMomentum, MomentumKF, MomentumKFConfig, WrenchIntegrator
 from toro_gym.scenarios import default_config
@@ -71,20 +72,20 @@ def run(args: argparse.Namespace) -> tuple[dict, dict]:
     est = {name: np.zeros((n, 9)) for name in ESTIMATORS}
     x = np.zeros(9)
     true_momentum(loop, x)
-    kf = MomentumKF(MomentumKFConfig(mass=loop.dyn.mass))
+    st = loop.state
+    kf = MomentumKF(MomentumKFConfig(mass=st.mass))
     kf.reset(x[0:3], x[3:6], x[6:9])
     lpf = LowPassMomentum(args.lpf_hz, CONTROL_DT)
-    integ = WrenchIntegrator(x, mass=loop.dyn.mass)
+    integ = WrenchIntegrator(x, mass=st.mass)
     for k in range(n):
         true_momentum(loop, truth[k])
         loop.tick()  # reads the (noisy) sensors of this state, then steps
-        dyn = loop.dyn
-        c, l, kk = dyn.x_c, dyn.h_g[0:3], dyn.h_g[3:6]
-        kf.predict(loop.ft_wrench, dyn.p_feet, CONTROL_DT)
+        c, l, kk = st.com_pos, st.momentum[0:3], st.momentum[3:6]
+        kf.predict(st.wrench, st.feet_pos, CONTROL_DT)
         kf.update(c, l, kk)
         est["kf"][k] = kf.x_hat[0:9]
         est["lpf"][k] = lpf.update(c, l, kk)
-        est["integration"][k] = integ.predict(loop.ft_wrench, dyn.p_feet, CONTROL_DT)
+        est["integration"][k] = integ.predict(st.wrench, st.feet_pos, CONTROL_DT)
         if loop.fell():
             n = k + 1
             break
@@ -151,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--plots", type=Path, default=None)
     args = p.parse_args(argv)
+    single_threaded_blas()
     result, series = run(args)
     text = json.dumps(result, indent=2)
     print(text)

@@ -15,6 +15,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from eval._io import single_threaded_blas
 from toro_gym.scenarios import default_config
 from toro_gym.sim import Push, SimConfig, run_closed_loop
 
@@ -54,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iters", type=int, default=5, help="bisection halvings")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
+    single_threaded_blas()
     result = {"duration_s": args.duration}
     for mode in ("standing", "walking"):
         for name, direction in DIRECTIONS.items():

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eval._io import single_threaded_blas
 from toro_gym.constants import CONTROL_DT
 from toro_gym.planning import FootPose, GaitConfig, ReferenceSample, WalkingReference
 
@@ -244,6 +245,7 @@ def plot(
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    single_threaded_blas()
     data = run(args, parser)
     print(
         f"wrote {len(data['t'])} samples ({data['t'][-1]:.3f} s) to {args.csv}"

@@ -14,6 +14,7 @@ import json
 import sys
 from pathlib import Path
 
+from eval._io import single_threaded_blas
 from toro_gym.scenarios import default_config
 from toro_gym.sim import Push, SimConfig, run_closed_loop
 from toro_gym.terrain import TERRAINS
@@ -102,6 +103,7 @@ class VideoWriter:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    single_threaded_blas()
     if args.policy != "baseline":
         raise SystemExit(f"--policy {args.policy!r}: only 'baseline' is available in this version")
     try:

@@ -22,7 +22,7 @@ $R --terrain flat --stand --seconds 10 --json $O/stand.json
 $R --terrain flat --stand --seconds 4 --push 1.0,150,0,0.1 --json $O/stand_push_sag.json
 $R --terrain flat --stand --seconds 4 --push 1.0,0,100,0.1 --json $O/stand_push_lat.json
 $P -m eval.push_recovery --json $O/push_recovery.json
-$P -m eval.mpc_sensitivity --seconds 12 --json $O/mpc_sensitivity.json --markdown $O/mpc_sensitivity.md
+$P -m studies.mpc_sensitivity --seconds 12 --json $O/mpc_sensitivity.json --markdown $O/mpc_sensitivity.md
 $P -m eval.cop_circle --json $O/cop_circle.json --plots $O
 $P -m eval.estimator --terrain flat --seconds 12 --seed 0 --json $O/estimator.json --plots $O
 $P -m eval.bench --json $O/bench.json

@@ -1,6 +1,11 @@
 """Test-suite settings shared by every test module."""
 
+import os
+
 from hypothesis import settings
+
+# offscreen rendering (the video tests) on machines without a display, as scripts/setup.sh sets it
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 # Property tests draw the same examples on every machine (CI included) and keep no example
 # database between runs: a failure reproduces anywhere, and CI never meets a case that no

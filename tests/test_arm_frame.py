@@ -1,10 +1,10 @@
-"""eval.arm_frame: a bad time window is refused before anything runs."""
+"""studies.arm_frame: a bad time window is refused before anything runs."""
 
 from __future__ import annotations
 
 import pytest
 
-from eval import arm_frame
+from studies import arm_frame
 
 
 @pytest.mark.parametrize("window", [["--from", "5", "--to", "4"], ["--from", "-1"], ["--to", "25"]])

@@ -11,7 +11,13 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from toro_gym import ROBOT_XML
-from toro_gym.control.arm_reflex import ARM_REFLEX_JOINTS, ArmReflex, arm_reflex_torques
+from toro_gym.command import Command
+from toro_gym.rules.arm_reflex import (
+    ARM_REFLEX_JOINTS,
+    arm_reflex,
+    arm_reflex_references,
+    arm_reflex_torques,
+)
 from toro_gym.scenarios import default_config
 from toro_gym.sim import ClosedLoop
 
@@ -71,25 +77,46 @@ def test_arm_reflex_dead_zone_ramps_in():
 
 @pytest.mark.parametrize("stiffness", [None, 10.0])
 def test_arm_reflex_sets_only_the_arms_posture_references_to_give_its_torque(stiffness):
-    """On a closed loop with its base tilted: only the four arm entries of the posture references move,
-    within the joints' ranges, and the posture spring gives the reflex torque (minus the softer spring
-    about the standing pose, with ``arm_stiffness``), as ``wbc._torques`` computes it."""
+    """On a closed loop with its base tilted: the rule's command moves only the four arm entries of
+    the posture references, within the joints' ranges, and the posture spring gives the reflex torque
+    (minus the softer spring about the standing pose, with ``stiffness``), as ``wbc._torques``
+    computes it; the torques equal those from MuJoCo's own torso frame and joint axes."""
     loop = ClosedLoop(default_config("flat", 2.0), 0)
-    d = loop.data
+    d, m = loop.data, loop.model
     d.qpos[3:7] = np.roll(Rotation.from_rotvec(np.radians([4.0, -3.0, 0.0])).as_quat(), 1)
-    mujoco.mj_forward(loop.model, d)
-    arms = ArmReflex(loop)
-    loop.q[arms.q_idx] += 0.05  # the arms off their standing pose
+    mujoco.mj_forward(m, d)
+    loop.read_state()
+    st = loop.state
+    idx = [st.joint_names.index(n) for n in ARM_REFLEX_JOINTS]
+    loop.q[7 + np.array(idx)] += 0.05  # the arms off their standing pose
+    loop.dyn.update(loop.q, loop.v)
     before = loop.wbc.q_pose_ref.copy()
-    tau = arms.update(loop, 400.0, 100.0, 0.0, stiffness)
+    ref, tau = arm_reflex_references(st, 400.0, 100.0, 0.0, stiffness)
+    loop.command(Command(posture=tuple(zip(ARM_REFLEX_JOINTS, ref.tolist()))))
     after = loop.wbc.q_pose_ref
-    others = np.setdiff1d(np.arange(after.size), arms.ref_idx)
+    cols = [st.posture_joints.index(n) for n in ARM_REFLEX_JOINTS]
+    others = np.setdiff1d(np.arange(after.size), cols)
     np.testing.assert_array_equal(after[others], before[others])
-    ref = after[arms.ref_idx]
-    assert np.all((arms.lo <= ref) & (ref <= arms.hi)) and np.all(np.abs(tau) > 1.0)
-    k_pose, q = loop.cfg.wbc.k_pose, loop.q[arms.q_idx]
+    np.testing.assert_array_equal(after[cols], ref)
+    lo, hi = st.joint_range[idx].T
+    assert np.all((lo <= ref) & (ref <= hi)) and np.all(np.abs(tau) > 1.0)
+    k_pose, q = loop.cfg.wbc.k_pose, loop.q[7 + np.array(idx)]
+    q0 = st.posture_nominal[cols]
     spring = -k_pose * (q - ref)
-    inside = (arms.lo < ref) & (ref < arms.hi)
-    expected = tau - (k_pose if stiffness is None else stiffness) * (q - arms.q0)
+    inside = (lo < ref) & (ref < hi)
+    expected = tau - (k_pose if stiffness is None else stiffness) * (q - q0)
     np.testing.assert_allclose(spring[inside], expected[inside], atol=1e-9)
     assert inside.sum() >= 3
+    joints = [m.joint(n).id for n in ARM_REFLEX_JOINTS]  # MuJoCo at the arms' moved pose
+    d.qpos[m.jnt_qposadr[joints]] += 0.05
+    mujoco.mj_forward(m, d)
+    torso = m.body("torso").id
+    tau_mj = arm_reflex_torques(d.xmat[torso][2::3], d.cvel[torso][:3], d.xaxis[joints], 400.0, 100.0, 0.0)
+    np.testing.assert_allclose(tau, tau_mj, atol=1e-6)
+
+
+def test_arm_reflex_rule_at_zero_gain_is_the_command_unchanged():
+    loop = ClosedLoop(default_config("flat", 2.0), 0)
+    cmd = Command(t_ss=0.8)
+    assert arm_reflex(loop.state, cmd, 0.0) is cmd
+    assert arm_reflex(loop.state, cmd, 1.0).t_ss == 0.8

@@ -306,7 +306,7 @@ def test_retime_swing_cuts_the_swing_in_the_air_short(retime):
 
 
 def info_timing(u: WalkEnv) -> tuple[float, float]:
-    return u._n_cmd[0] * CONTROL_DT, u._n_cmd[1] * CONTROL_DT
+    return u.loop.commanded_timing
 
 
 def test_standing_observation_obeys_statics():

@@ -60,7 +60,7 @@ def test_default_config_validates_terrain_and_seconds():
 
 
 def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys, tmp_path):
-    from eval import retime_cost
+    from studies import retime_cost
 
     plain = retime_cost.retime_case("flat", 0.3, 0.0)
     cut = retime_cost.retime_case("flat", 0.3, -1.0)
@@ -85,7 +85,7 @@ def test_retime_cost_cuts_the_swing_and_reports_its_cost(capsys, tmp_path):
 
 
 def test_fall_trace_onset_is_the_last_rise_through_10_deg():
-    from eval.fall_trace import onset_summary
+    from studies.fall_trace import onset_summary
 
     n = 6
     tr = {"t": [0.1 * i for i in range(n)], "torso_tilt_deg": [2.0, 12.0, 8.0, 11.0, 25.0, 46.0],
@@ -108,7 +108,7 @@ def test_fall_trace_onset_is_the_last_rise_through_10_deg():
 
 
 def test_fall_trace_stance_tilt_is_the_loaded_soles_before_the_onset():
-    from eval.fall_trace import stance_tilt_summary, summarize
+    from studies.fall_trace import stance_tilt_summary, summarize
 
     tr = {"t": [0.0, 0.1, 0.2, 0.3], "fz_N": [[700.0, 0.0], [0.0, 700.0], [700.0, 0.0], [700.0, 0.0]],
           "sole_tilt_deg": [[2.0, 30.0], [40.0, 8.0], [6.0, 0.0], [50.0, 0.0]]}
@@ -128,7 +128,7 @@ def test_fall_trace_cop_is_where_the_force_meets_the_tilted_sole():
     point back, in the sole frame."""
     from scipy.spatial.transform import Rotation
 
-    from eval.fall_trace import sole_cop_cm
+    from studies.fall_trace import sole_cop_cm
 
     R = Rotation.from_euler("xyz", [20.0, -10.0, 35.0], degrees=True).as_matrix()
     r_sole = np.array([0.07, -0.04, 0.0])
@@ -139,7 +139,7 @@ def test_fall_trace_cop_is_where_the_force_meets_the_tilted_sole():
 
 
 def test_fall_trace_records_every_env_step(capsys, tmp_path):
-    from eval import fall_trace
+    from studies import fall_trace
 
     ep = fall_trace.trace_episode({"seed": 0, "t_from": 0.5, "seconds": 1.0})
     tr = ep["trace"]

@@ -1,4 +1,4 @@
-"""eval.fall_factors: the variants are valid changes, the overrides and the sign test are right, the
+"""studies.fall_factors: the variants are valid changes, the overrides and the sign test are right, the
 JSON has the documented keys."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.stats import binomtest
 
-from eval import fall_factors
-from eval.fall_factors import (
+from studies import fall_factors
+from studies.fall_factors import (
     ENV_ID,
     MIN_SOLE_GAP,
     VARIANTS,
@@ -30,7 +30,8 @@ from eval.fall_factors import (
     with_overrides,
 )
 from toro_gym.constants import FOOT_WIDTH, LEFT, RIGHT
-from toro_gym.envs.walk import ACTION_NAMES, ChallengeConfig, WalkEnv
+from toro_gym.envs.randomize import ChallengeConfig
+from toro_gym.envs.walk import ACTION_NAMES, WalkEnv
 from toro_gym.scenarios import default_config
 from toro_gym.sim import Push
 
@@ -76,7 +77,7 @@ def test_every_variant_is_a_valid_change():
 
 
 def test_the_envs_arm_action_at_full_gain_is_the_arm_torque_dz3_rule():
-    from toro_gym.control.arm_reflex import ArmReflexConfig
+    from toro_gym.rules import ArmReflexConfig
 
     c, v = ArmReflexConfig(), VARIANTS["arm_torque_dz3"]
     assert (c.k_p, c.k_d) == v.arm_reflex and c.deadzone_deg == v.arm_reflex_deadzone_deg
@@ -219,7 +220,7 @@ def test_a_fall_counts_for_the_last_push_before_it():
 
 
 def test_pushes_are_binned_by_impulse_and_counted():
-    from eval.fall_factors import impulse_bin
+    from studies.fall_factors import impulse_bin
 
     assert [impulse_bin(x) for x in (8.0, 10.0, 11.99, 12.0, 14.0, 16.0)] == \
         ["<10", "10-12", "10-12", "12-14", ">=14", ">=14"]

@@ -10,7 +10,7 @@ import scipy.integrate
 import scipy.linalg
 
 from toro_gym.constants import GRAVITY, LEFT, RIGHT, TOTAL_MASS
-from toro_gym.control.mpc import skew, u_to_wrenches, wrenches_for_cop
+from toro_gym.control.momentum_model import skew, u_to_wrenches, wrenches_for_cop
 from toro_gym.estimation.momentum_kf import LowPassMomentum, MomentumKF, MomentumKFConfig, WrenchIntegrator
 
 M = TOTAL_MASS

@@ -1,153 +1,17 @@
-"""Momentum MPC: the linearization against finite differences of the nonlinear model, the exact
-discretization, Riccati vs the seed's condensed least squares vs an independently stacked least
-squares, single-support input removal, weights, and the CoP-circle experiment."""
+"""Momentum MPC: Riccati vs the seed's condensed least squares vs an independently stacked least
+squares, single-support input removal, weights, and the CoP-circle experiment (the model itself:
+``tests/test_momentum_model.py``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.integrate
-import scipy.linalg
 
-from toro_gym.constants import GRAVITY, LEFT, RIGHT, TOTAL_MASS
-from toro_gym.control import mpc
+from toro_gym.constants import RIGHT, TOTAL_MASS
+from toro_gym.control import momentum_model as mm
 from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
 
 M = TOTAL_MASS
-
-
-def _random_point(rng: np.random.Generator, contact: tuple[bool, bool], z_feet=(0.0, 0.0)):
-    """A nominal (x_bar, u_bar, p_feet) near standing, with generic (non-symmetric) numbers."""
-    p_feet = np.array([[0.02, 0.1, z_feet[0]], [-0.03, -0.1, z_feet[1]]]) + rng.normal(0, 0.01, (2, 3))
-    p_feet[:, 2] = z_feet
-    c_bar = [0.01, 0.0, 0.87] + rng.normal(0, 0.02, 3)
-    x_bar = np.concatenate([c_bar, rng.normal(0, 2, 3), rng.normal(0, 1, 3)])
-    u_bar = np.zeros(12)
-    for foot in (LEFT, RIGHT):
-        if contact[foot]:
-            sl = mpc.U_FOOT[foot]
-            u_bar[sl] = rng.normal(0, [20, 20, 40, 5, 5, 2]) + [0, 0, M * GRAVITY / sum(contact), 0, 0, 0]
-    return x_bar, u_bar, p_feet
-
-
-def _fd_jacobian(f, x0: np.ndarray, eps: float) -> np.ndarray:
-    cols = []
-    for j in range(len(x0)):
-        dx = np.zeros_like(x0)
-        dx[j] = eps
-        cols.append((f(x0 + dx) - f(x0 - dx)) / (2 * eps))
-    return np.stack(cols, axis=-1)
-
-
-@pytest.mark.parametrize("contact", [(True, True), (True, False), (False, True)])
-def test_linearization_matches_finite_differences(contact):
-    rng = np.random.default_rng(1)
-    for z_feet in ((0.0, 0.0), (0.04, 0.04), (0.03, -0.02)):
-        x_bar, u_bar, p_feet = _random_point(rng, contact, z_feet)
-        A, B, C, D = mpc.linearize(x_bar, u_bar, p_feet, np.array(contact))
-        keep = mpc.input_mask(np.array(contact))
-        assert B.shape == (9, 6 * sum(contact)) and D.shape == (2, 6 * sum(contact))
-        h = mpc.support_height(p_feet, np.array(contact))
-
-        def rhs_x(x, u_bar=u_bar, p_feet=p_feet):
-            return mpc.momentum_rhs(x, u_bar, p_feet)
-
-        def rhs_u(u_active, x_bar=x_bar, p_feet=p_feet, keep=keep):
-            u = np.zeros(12)
-            u[keep] = u_active
-            return mpc.momentum_rhs(x_bar, u, p_feet)
-
-        def cop_x(x, u_bar=u_bar, p_feet=p_feet, h=h):
-            return mpc.cop_nonlinear(x[0:3], u_bar, p_feet, h)
-
-        def cop_u(u_active, x_bar=x_bar, p_feet=p_feet, h=h, keep=keep):
-            u = np.zeros(12)
-            u[keep] = u_active
-            return mpc.cop_nonlinear(x_bar[0:3], u, p_feet, h)
-
-        np.testing.assert_allclose(A, _fd_jacobian(rhs_x, x_bar, 1e-5), atol=1e-6)
-        np.testing.assert_allclose(B, _fd_jacobian(rhs_u, u_bar[keep], 1e-3), atol=1e-7)
-        np.testing.assert_allclose(C, _fd_jacobian(cop_x, x_bar, 1e-5), atol=1e-9)
-        np.testing.assert_allclose(D, _fd_jacobian(cop_u, u_bar[keep], 1e-3), atol=1e-9, rtol=1e-6)
-
-
-def test_D_entries_where_the_seed_listing_slips():
-    """Double support, feet on the plane: the entries the seed's listing gets wrong."""
-    rng = np.random.default_rng(2)
-    x_bar, u_bar, p_feet = _random_point(rng, (True, True))
-    _, _, C, D = mpc.linearize(x_bar, u_bar, p_feet, np.array([True, True]))
-    s = u_bar[2] + u_bar[8]
-    assert np.all(C == 0.0)  # the seed has 2 and -2 sum F_x / sum F_z
-    assert D[0, 0] == 0.0 and D[1, 1] == 0.0  # seed: (p_Rz - 2 c_z) / sum F_z
-    assert D[0, 4] == pytest.approx(-1 / s) and D[0, 10] == pytest.approx(-1 / s)  # tau_y, seed: +1/S
-    assert D[1, 3] == pytest.approx(1 / s) and D[1, 9] == pytest.approx(1 / s)  # tau_x: seed's D_{1,10}
-    assert D[0, 9] == 0.0
-
-
-def test_rollout_is_the_exact_solution_for_held_wrenches():
-    rng = np.random.default_rng(3)
-    n, dt = 4, 0.03
-    x0 = np.concatenate([[0.0, 0.0, 0.87], rng.normal(0, 2, 3), rng.normal(0, 1, 3)])
-    u = np.stack([_random_point(rng, (True, True))[1] for _ in range(n)])
-    p = np.stack([_random_point(rng, (True, True))[2] for _ in range(n)])
-    x = mpc.momentum_rollout(x0, u, p, dt)
-    xi = x0
-    for i in range(n):
-        sol = scipy.integrate.solve_ivp(
-            lambda t, x, i=i: mpc.momentum_rhs(x, u[i], p[i]), (0, dt), xi, rtol=1e-12, atol=1e-12
-        )
-        xi = sol.y[:, -1]
-        np.testing.assert_allclose(x[i + 1], xi, rtol=1e-9, atol=1e-9)
-
-
-def test_discretization():
-    rng = np.random.default_rng(4)
-    x_bar, u_bar, p_feet = _random_point(rng, (True, True))
-    A, B, _, _ = mpc.linearize(x_bar, u_bar, p_feet, np.array([True, True]))
-    dt = 0.03
-    A_k, B_k = mpc.discretize(A, B, dt, "expm")
-    # A^3 = 0 here, so the series of the block exponential ends after the cubic term
-    Z = np.zeros((21, 21))
-    Z[:9, :9], Z[:9, 9:] = A * dt, B * dt
-    E = np.eye(21) + Z + Z @ Z / 2 + Z @ Z @ Z / 6
-    np.testing.assert_allclose(A_k, E[:9, :9], atol=1e-12)
-    np.testing.assert_allclose(B_k, E[:9, 9:], atol=1e-12)
-    E_scipy = scipy.linalg.expm(Z)  # and scipy's block-matrix exponential itself
-    np.testing.assert_allclose(A_k, E_scipy[:9, :9], atol=1e-10)
-    np.testing.assert_allclose(B_k, E_scipy[:9, 9:], atol=1e-10)
-    # the seed's first-order form converges to it as O(dt^2)
-    errs = []
-    for h in (0.02, 0.01):
-        A1, B1 = mpc.discretize(A, B, h, "first_order")
-        A2, B2 = mpc.discretize(A, B, h, "expm")
-        errs.append(np.abs(np.hstack([A1 - A2, B1 - B2])).max())
-    assert 3.5 < errs[0] / errs[1] < 4.5
-
-
-def test_u_layout_and_wrench_conversion():
-    w = np.arange(12.0).reshape(2, 6)
-    u = mpc.wrenches_to_u(w)
-    np.testing.assert_array_equal(u[0:6], w[RIGHT])  # seed order: right foot first
-    np.testing.assert_array_equal(u[6:12], w[LEFT])
-    np.testing.assert_array_equal(mpc.u_to_wrenches(u), w)
-    np.testing.assert_array_equal(mpc.input_mask(np.array([True, False])), [False] * 6 + [True] * 6)
-
-
-@pytest.mark.parametrize("contact", [(True, True), (True, False), (False, True)])
-def test_wrenches_for_cop(contact):
-    rng = np.random.default_rng(5)
-    p_feet = np.array([[0.05, 0.11, 0.02], [-0.04, -0.09, 0.02]])
-    force = np.array([30.0, -20.0, 700.0])
-    for _ in range(3):
-        cop = rng.normal(0, 0.05, 2)
-        u = mpc.wrenches_for_cop(force, cop, p_feet, np.array(contact))
-        w = mpc.u_to_wrenches(u)
-        np.testing.assert_allclose(w[:, :3].sum(0), force)
-        assert np.all(w[~np.array(contact)] == 0.0)
-        r = np.array([*cop, 0.02])
-        moment = sum(np.cross(p_feet[i] - r, w[i, :3]) + w[i, 3:] for i in (LEFT, RIGHT))
-        np.testing.assert_allclose(moment, 0.0, atol=1e-10)
-        np.testing.assert_allclose(mpc.cop_nonlinear(rng.normal(0, 0.1, 3), u, p_feet, 0.02), cop, atol=1e-12)
 
 
 def _walking_problem(n: int, dt: float, rng: np.random.Generator):
@@ -161,7 +25,7 @@ def _walking_problem(n: int, dt: float, rng: np.random.Generator):
     x_ref[:, 0:3] = np.stack([0.02 * t, 0.02 * np.sin(4 * t), 0.87 + 0 * t], 1)
     x_ref[:, 3:6] = M * np.stack([0.02 + 0 * t, 0.08 * np.cos(4 * t), 0 * t], 1)
     x0 = x_ref[0] + np.concatenate([rng.normal(0, 0.01, 3), rng.normal(0, 1, 3), rng.normal(0, 0.5, 3)])
-    u_bar = mpc.nominal_wrenches(p_feet, contact, cop_ref) + rng.normal(0, 5, (n, 12))
+    u_bar = mm.nominal_wrenches(p_feet, contact, cop_ref) + rng.normal(0, 5, (n, 12))
     return x0, cop_ref, x_ref, p_feet, contact, u_bar
 
 
@@ -182,7 +46,7 @@ def test_riccati_equals_condensed_least_squares(kw):
     u_riccati = ctrl.solve(x0, cop_ref, x_ref, p_feet, contact, u_bar)
     u_condensed = ctrl.solve_condensed(x0, cop_ref, x_ref, p_feet, contact, u_bar)
     np.testing.assert_allclose(u_riccati, u_condensed, rtol=0, atol=1e-8)
-    assert np.all(u_riccati[~mpc.input_mask(contact)] == 0.0)
+    assert np.all(u_riccati[~mm.input_mask(contact)] == 0.0)
 
 
 def test_prepare_in_pieces_then_feedback_equals_solve():
@@ -216,7 +80,7 @@ def test_linearize_once_keeps_a_foot_lifted_at_stage_0():
     ctrl = MomentumMPC(cfg)
     u = ctrl.solve(x0, cop_ref, x_ref, p_feet, contact)
     np.testing.assert_allclose(u, ctrl.solve_condensed(x0, cop_ref, x_ref, p_feet, contact), atol=1e-8)
-    right = mpc.U_FOOT[RIGHT]
+    right = mm.U_FOOT[RIGHT]
     assert np.all(u[~contact[:, RIGHT], right] == 0.0)
     assert np.all(u[contact[:, RIGHT], right.start + 2] > 50.0)
 
@@ -228,11 +92,11 @@ def test_riccati_equals_independently_stacked_least_squares():
     cfg = MomentumMPCConfig(horizon=8, dt=0.04, w_angmom=3.0)
     n, dt = cfg.horizon, cfg.dt
     x0, cop_ref, x_ref, p_feet, contact, u_bar = _walking_problem(n, dt, rng)
-    u_bar = np.where(mpc.input_mask(contact), u_bar, 0.0)
+    u_bar = np.where(mm.input_mask(contact), u_bar, 0.0)
     models = []
     for i in range(n):
-        A, B, C, D = mpc.linearize(x_ref[i], u_bar[i], p_feet[i], contact[i])
-        A_k, B_k = mpc.discretize(A, B, dt)
+        A, B, C, D = mm.linearize(x_ref[i], u_bar[i], p_feet[i], contact[i])
+        A_k, B_k = mm.discretize(A, B, dt)
         models.append((A_k, B_k, C, D))
     sizes = [m[1].shape[1] for m in models]
     offsets = np.concatenate([[0], np.cumsum(sizes)])
@@ -246,8 +110,8 @@ def test_riccati_equals_independently_stacked_least_squares():
             out.append(np.concatenate([C @ dx + D @ du, dx]))
         return np.concatenate(out)
 
-    x_free = mpc.momentum_rollout(x0, u_bar, p_feet, dt)
-    y_free = mpc.cop_nonlinear(x_free[1:, :3], u_bar, p_feet, mpc.support_height(p_feet, contact))
+    x_free = mm.momentum_rollout(x0, u_bar, p_feet, dt)
+    y_free = mm.cop_nonlinear(x_free[1:, :3], u_bar, p_feet, mm.support_height(p_feet, contact))
     target = np.concatenate([np.r_[cop_ref[i] - y_free[i], x_ref[i] - x_free[i + 1]] for i in range(n)])
     G = np.stack([residuals(e) for e in np.eye(offsets[-1])], axis=1)
     w = np.tile(np.r_[[cfg.w_cop] * 2, [cfg.w_com] * 3, [cfg.w_linmom] * 3, [cfg.w_angmom] * 3], n)
@@ -258,7 +122,7 @@ def test_riccati_equals_independently_stacked_least_squares():
     v = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
 
     u = MomentumMPC(cfg).solve(x0, cop_ref, x_ref, p_feet, contact, u_bar)
-    du = (u - u_bar)[mpc.input_mask(contact)]
+    du = (u - u_bar)[mm.input_mask(contact)]
     np.testing.assert_allclose(du, v, rtol=1e-6, atol=1e-6 * np.abs(v).max())
 
 
@@ -270,7 +134,7 @@ def test_equilibrium_needs_no_correction_and_prediction_is_consistent():
     x0 = np.array([0, 0, 0.87, 0, 0, 0, 0, 0, 0.0])
     ctrl = MomentumMPC(cfg)
     u = ctrl.solve(x0, np.zeros((n, 2)), np.tile(x0, (n, 1)), p_feet, contact)
-    u_static = mpc.nominal_wrenches(p_feet, contact, np.zeros((n, 2)))
+    u_static = mm.nominal_wrenches(p_feet, contact, np.zeros((n, 2)))
     np.testing.assert_allclose(u, u_static, atol=1e-9)
     # the linear prediction of a perturbed problem agrees with the nonlinear playback to first order:
     # its error shrinks with the square of the perturbation
@@ -279,8 +143,8 @@ def test_equilibrium_needs_no_correction_and_prediction_is_consistent():
     errs = []
     for eps in (1.0, 0.5):
         u = ctrl.solve(x0 + eps * d, np.full((n, 2), eps * 0.01), np.tile(x0, (n, 1)), p_feet, contact)
-        x_play = mpc.momentum_rollout(x0 + eps * d, u, p_feet, cfg.dt)
-        cop_play = mpc.cop_nonlinear(x_play[1:, :3], u, p_feet, 0.0)
+        x_play = mm.momentum_rollout(x0 + eps * d, u, p_feet, cfg.dt)
+        cop_play = mm.cop_nonlinear(x_play[1:, :3], u, p_feet, 0.0)
         errs.append(np.abs(np.hstack([ctrl.x_pred[1:] - x_play[1:], ctrl.cop_pred - cop_play])).max())
     assert 3.5 < errs[0] / errs[1] < 4.5
 
@@ -307,14 +171,14 @@ def test_weights_are_multipliers():
 def test_cop_weight_trades_cop_against_state_tracking():
     rng = np.random.default_rng(10)
     x0, cop_ref, x_ref, p_feet, contact, _ = _walking_problem(10, 0.02, rng)
-    u_bar = mpc.nominal_wrenches(p_feet, contact, cop_ref)  # the state error pulls the CoP away
+    u_bar = mm.nominal_wrenches(p_feet, contact, cop_ref)  # the state error pulls the CoP away
     ctrl = MomentumMPC(MomentumMPCConfig(horizon=10))
     errs = []
     for mult in (1e-2, 1.0, 1e4):
         ctrl.set_weights(cop=mult)
         u = ctrl.solve(x0, cop_ref, x_ref, p_feet, contact, u_bar)
-        x = mpc.momentum_rollout(x0, u, p_feet, 0.02)
-        errs.append(np.abs(mpc.cop_nonlinear(x[1:, :3], u, p_feet, 0.02) - cop_ref).max())
+        x = mm.momentum_rollout(x0, u, p_feet, 0.02)
+        errs.append(np.abs(mm.cop_nonlinear(x[1:, :3], u, p_feet, 0.02) - cop_ref).max())
     assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4
 
 
@@ -383,7 +247,7 @@ def test_receding_horizon_recovers_a_push_on_the_nonlinear_dynamics():
     k_peak = 0.0
     for _ in range(int(3.0 / cfg.dt)):
         u = ctrl.solve(x, np.zeros((n, 2)), np.tile(x_stand, (n, 1)), p_feet, contact)
-        x = mpc.momentum_rollout(x, u[:1], p_feet[:1], cfg.dt)[1]
+        x = mm.momentum_rollout(x, u[:1], p_feet[:1], cfg.dt)[1]
         k_peak = max(k_peak, np.linalg.norm(x[6:9]))
     assert np.linalg.norm(x[0:2]) < 5e-3 and np.linalg.norm(x[3:6]) < 0.5 and np.linalg.norm(x[6:9]) < 0.1
     assert k_peak < 3.0

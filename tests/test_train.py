@@ -8,10 +8,14 @@ env step) and go through ``python -m train.ppo`` in a subprocess, as a user runs
 
 from __future__ import annotations
 
+import ast
+import inspect
 import json
 import math
 import os
 import pickle
+import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -62,28 +66,84 @@ def tb_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
 
 
 # ---------------------------------------------------------------------------- config and CLI
-def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
-    docs = ppo.field_docs(ppo.TrainConfig)
+EXAMPLE = (  # docs/training.md's run of the shipped policy
+    "--env-id toro_gym/WalkMixed-v0 --out runs/mixed_arm_dcm --total-timesteps 300000 --n-envs 4 "
+    "--n-steps 512 --seed 0 --gamma 0.995 --log-std-init -1.6 --eval-freq 100000 --eval-episodes 4 "
+    "--checkpoint-freq 50000 --no-progress-bar --env-kwargs '{\"arm_reflex\": true, \"arm_range\": 1.25, "
+    "\"dcm_stepping\": true, \"dcm_step_range\": 1.25, \"timing_range\": 0.1, \"weight_decades\": 0.5, "
+    "\"step_range_x\": 0.2, \"step_range_y\": 0.06}' --init-action 0 0 0 0 0 0 0 0 0 0.8 0.8"
+)
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring below each field of a dataclass (from its source), whitespace collapsed."""
+    body = ast.parse(inspect.getsource(cls)).body[0].body
+    return {node.target.id: " ".join(nxt.value.value.split()) for node, nxt in zip(body, body[1:])
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)}
+
+
+def cli_exit(argv: list[str], capsys, monkeypatch) -> tuple[int, str]:
+    """(exit status, stdout + stderr with tyro's box drawing removed and whitespace collapsed) of a
+    command line that ends the parse (--help, an error)."""
+    monkeypatch.setenv("COLUMNS", "400")  # tyro wraps its boxes to the terminal's width
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        ppo.config_from_args(argv)
+    text = "".join(capsys.readouterr())
+    return exc.value.code, " ".join(re.sub("[\u2500-\u257f]", " ", text).split())
+
+
+def test_every_field_has_a_docstring_shown_as_help(capsys, monkeypatch):
+    docs = field_docs(ppo.TrainConfig)
     names = [f.name for f in ppo.dataclasses.fields(ppo.TrainConfig)]
     assert set(docs) == set(names)
-    help_text = " ".join(ppo.build_parser().format_help().split())
+    code, help_text = cli_exit(["--help"], capsys, monkeypatch)
+    assert code == 0 and help_text.startswith("usage: python -m train.ppo")
     for name in names:
         assert "--" + name.replace("_", "-") in help_text
-        assert docs[name][:40] in help_text, name
+        assert docs[name] in help_text, name
+    for flag in ("--no-progress-bar", "--use-sde, --no-use-sde", "--env-kwargs JSON",
+                 "--target-kl FLOAT|none", "(default: toro_gym/WalkMixed-v0)", "(default: 64 64)",
+                 "(default: '{}')"):
+        assert flag in help_text, flag
+
+
+def test_the_cli_parses_every_kind_of_field_and_round_trips():
     cfg = ppo.config_from_args([
         "--net-arch", "32", "16", "--target-kl", "none", "--no-progress-bar", "--env-kwargs",
-        '{"episode_seconds": 5}', "--total-timesteps", "4096", "--activation", "relu",
-        "--init-action", *"0.5 1 0 0 0 0 0 0 0".split(),
+        '{"episode_seconds": 5, "challenge": {"push_force": 10.0}}', "--total-timesteps", "4096",
+        "--activation", "relu", "--use-sde", "--sde-sample-freq", "4", "--out", "runs/x", "--vec-env=dummy",
+        "--init-action", *"0.5 1 0 0 -0.25 0 0 0 -1".split(),
     ])
     assert cfg.net_arch == (32, 16) and cfg.target_kl is None and cfg.progress_bar is False
-    assert cfg.init_action == (0.5, 1, 0, 0, 0, 0, 0, 0, 0)
-    assert cfg.env_kwargs == {"episode_seconds": 5} and cfg.total_timesteps == 4096
+    assert cfg.init_action == (0.5, 1, 0, 0, -0.25, 0, 0, 0, -1)
+    assert cfg.env_kwargs == {"episode_seconds": 5, "challenge": {"push_force": 10.0}}
+    assert cfg.total_timesteps == 4096 and cfg.activation == "relu" and cfg.out == Path("runs/x")
+    assert cfg.use_sde is True and cfg.sde_sample_freq == 4 and cfg.vec_env == "dummy"
     assert cfg.learning_rate == ppo.TrainConfig().learning_rate  # not given: the default
     assert ppo.TrainConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
+    assert ppo.config_from_args([]) == ppo.TrainConfig()
+    assert ppo.config_from_args(["--target-kl", "None"]).target_kl is None
+    assert ppo.config_from_args(["--target-kl", "0.05"]).target_kl == 0.05
+    assert ppo.config_from_args(["--no-zero-init-action", "--no-norm-obs"]).norm_obs is False
+    assert ppo.config_from_args(["--progress-bar", "--no-progress-bar"]).progress_bar is False  # last wins
+
+
+def test_the_documented_command_line_parses():
+    cfg = ppo.config_from_args(shlex.split(EXAMPLE))
+    assert cfg == ppo.TrainConfig(
+        env_id="toro_gym/WalkMixed-v0", out=Path("runs/mixed_arm_dcm"), total_timesteps=300_000, n_envs=4,
+        n_steps=512, seed=0, gamma=0.995, log_std_init=-1.6, eval_freq=100_000, eval_episodes=4,
+        checkpoint_freq=50_000, progress_bar=False,
+        env_kwargs={"arm_reflex": True, "arm_range": 1.25, "dcm_stepping": True, "dcm_step_range": 1.25,
+                    "timing_range": 0.1, "weight_decades": 0.5, "step_range_x": 0.2, "step_range_y": 0.06},
+        init_action=(0.0,) * 9 + (0.8, 0.8),
+    )
 
 
 @pytest.mark.parametrize("argv, field", [
-    (["--gamma", "1.5"], "gamma"), (["--env-id", "NoSuchEnv-v9"], "env_id"),
+    (["--gamma", "1.5"], r"gamma = 1\.5: must be in \(0, 1\]"), (["--env-id", "NoSuchEnv-v9"], "env_id"),
     (["--activation", "gelu"], "activation"), (["--net-arch", "0"], "net_arch"),
     (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
     (["--init-action", "1", "1"], "init_action"), (["--sde-sample-freq", "-2"], "sde_sample_freq"),
@@ -93,15 +153,62 @@ def test_every_field_has_a_docstring_shown_as_help_and_the_cli_round_trips():
     (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}',
       "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()], "init_action has 10 values: .* 11"),
 ])
-def test_invalid_options_name_the_field(argv, field):
-    with pytest.raises(ValueError, match=rf"TrainConfig\.{field}"):
-        ppo.config_from_args(argv)
+def test_invalid_options_name_the_field(argv, field, capsys, monkeypatch):
+    """TrainConfig raises the ValueError; at the command line it is an error message, status 2."""
+    code, text = cli_exit(argv, capsys, monkeypatch)
+    assert code == 2 and re.search(rf"TrainConfig\.{field}", text), text
+    assert "Traceback" not in text
+
+
+def test_a_bad_value_raises_the_fields_value_error_and_the_cli_prints_it():
+    with pytest.raises(ValueError, match=r"TrainConfig\.gamma = 1\.5: must be in \(0, 1\]"):
+        ppo.TrainConfig(gamma=1.5)
+    res = subprocess.run([sys.executable, "-m", "train.ppo", "--n-steps", "1"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "COLUMNS": "400"})
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "TrainConfig.n_steps = 1: must be in [2, 1e+07]" in res.stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--env-kwargs", "[1]"], "--env-kwargs: '[1]' is not a JSON object"),
+    (["--env-kwargs", "{episode_seconds: 5}"], "--env-kwargs: Expecting property name"),
+    (["--n-steps", "2.5"], "--n-steps"), (["--target-kl", "never"], "--target-kl"),
+    (["--no-such-option", "1"], "Unrecognized options: --no-such-option"),
+])
+def test_unparsable_options_are_refused(argv, message, capsys, monkeypatch):
+    code, text = cli_exit(argv, capsys, monkeypatch)
+    assert code == 2 and message in text, text
 
 
 def test_init_action_takes_one_value_per_component_of_the_env_flags():
     cfg = ppo.config_from_args(["--env-kwargs", '{"dcm_stepping": true}', "--init-action",
                                 *"0 0 0 0 0 0 0 0 0 0.8".split()])
     assert cfg.init_action[-1] == 0.8  # step_gain: 10 components without arm
+
+
+def test_resume_reads_the_saved_config_and_the_options_typed_override_it(tmp_path, capsys, monkeypatch):
+    saved = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs={"dcm_stepping": True}, out=tmp_path,
+                            n_steps=512, net_arch=(8,), target_kl=None, progress_bar=False,
+                            init_action=(0.0,) * 9 + (0.5,), total_timesteps=2048)
+    (tmp_path / ppo.CONFIG_FILE).write_text(json.dumps(saved.to_json()))
+    # an option not typed keeps its saved value, also where the saved value is not the default
+    cfg = ppo.config_from_args(["--out", str(tmp_path), "--resume", "--total-timesteps", "4096",
+                                "--progress-bar", "--target-kl", "0.02"])
+    assert cfg == ppo.dataclasses.replace(saved, resume=True, total_timesteps=4096, progress_bar=True,
+                                          target_kl=0.02)
+    # a typed frozen field reaches the config (train() then refuses it: tested with a real run below)
+    assert ppo.config_from_args([f"--out={tmp_path}", "--resume", "--net-arch", "16"]).net_arch == (16,)
+    # --help with --resume shows the saved values as the defaults
+    code, help_text = cli_exit(["--resume", "--out", str(tmp_path), "--help"], capsys, monkeypatch)
+    assert code == 0 and "(default: 512)" in help_text
+    assert '(default: \'{"dcm_stepping": true}\')' in help_text
+    # without --resume (or with --no-resume last) the saved config is not read
+    assert ppo.config_from_args(["--out", str(tmp_path)]) == ppo.TrainConfig(out=tmp_path)
+    assert ppo.config_from_args(["--out", str(tmp_path), "--resume", "--no-resume"]) == ppo.TrainConfig(
+        out=tmp_path)
+    # --resume without a config.json: the defaults (train() then finds no checkpoint)
+    empty = tmp_path / "empty"
+    assert ppo.config_from_args(["--out", str(empty), "--resume"]) == ppo.TrainConfig(out=empty, resume=True)
 
 
 def test_integer_fields_reject_floats_from_json():

@@ -4,16 +4,11 @@ weights."""
 
 from __future__ import annotations
 
-import os
+import importlib.abc
+import importlib.util
+import sys
 from importlib.resources import files
 from pathlib import Path
-
-# The controller's matrices are small (<= 33 x 33): BLAS threads only add synchronization, and on a
-# busy 2-core machine they slow numpy 10-100x. Effective when toro_gym is imported before numpy.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-from gymnasium.envs.registration import register, registry
 
 ASSETS_DIR: Path = Path(str(files("toro_gym.assets")))
 """Root of the shipped assets (robot MJCF, policies); valid in an installed package."""
@@ -45,7 +40,9 @@ ENV_IDS["toro_gym/WalkMattress-v0"] = {"terrain": "mattress", "episode_seconds":
 
 
 def _register_envs() -> None:
-    """Register every id once (lazy string entry point; importing toro_gym again is a no-op)."""
+    """Register every id once (lazy string entry point; registering again is a no-op)."""
+    from gymnasium.envs.registration import register, registry
+
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
             seconds = kwargs.get("episode_seconds", WALK_EPISODE_SECONDS)
@@ -57,6 +54,30 @@ def _register_envs() -> None:
             )
 
 
-_register_envs()
+class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
+    """Registers the ids right after ``gymnasium`` is first imported, so that ``import toro_gym``
+    (and ``import toro_gym.planning``, which runs this module) does not import gymnasium itself
+    while ``gym.make("toro_gym/...")`` works in either import order."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)  # one shot; the real finders locate the package
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            exec_module = spec.loader.exec_module
+
+            def exec_then_register(module):
+                exec_module(module)
+                _register_envs()
+
+            spec.loader.exec_module = exec_then_register
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_envs()
+elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())
 
 __all__ = ["ASSETS_DIR", "ENV_IDS", "ROBOT_XML", "WALK_TERRAINS"]

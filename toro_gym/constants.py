@@ -18,6 +18,9 @@ TOTAL_MASS = 76.4
 HEIGHT = 1.74
 """TORO's standing height, m."""
 
+CONTACT_FZ = 0.05 * TOTAL_MASS * GRAVITY
+"""A sole is in contact when its F/T sensor's normal force exceeds this (5 % of the weight), N."""
+
 FEET = ("left", "right")
 LEFT, RIGHT = 0, 1
 

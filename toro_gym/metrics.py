@@ -45,33 +45,32 @@ class Recorder:
         self.clipped = np.zeros(n, dtype=np.int32)
         self.qp_nonoptimal = np.zeros(n, dtype=bool)
 
-    def record(self, loop) -> None:
-        """Append the state of a :class:`toro_gym.sim.ClosedLoop` after its last tick."""
+    def record(self, state) -> None:
+        """Append a :class:`toro_gym.command.LoopState` (``ClosedLoop.state`` after its last tick)."""
         k = self.k
         if k >= self.n:
             raise IndexError(f"Recorder full ({self.n} ticks)")
-        dyn, ref, out = loop.dyn, loop.sample, loop.wbc.out
-        b = loop.wbc.b
-        self.t[k] = loop.t
-        self.com[k] = dyn.x_c
-        self.com_ref[k] = loop.com_ref
-        self.dcm[k] = dyn.x_c + b * dyn.xd_c
-        self.dcm_ref[k] = ref.dcm
-        self.feet[k] = dyn.p_feet
-        self.feet_ref[k] = ref.foot_pos
-        self.foot_twist[k] = dyn.nu_feet
-        self.contact[k] = ref.contact
-        self.contact_weight[k] = ref.contact_weight
-        self.fz_measured[k] = loop.ft_wrench[:, 2]
-        self.cop[k] = measured_cop(loop.ft_wrench, dyn.p_feet, ref.contact)
-        self.vrp_ref[k] = ref.vrp
-        self.angmom[k] = dyn.h_g[3:6]
-        self.waist_cos_tilt[k] = dyn.R_c[2, 2]
-        self.f_grf[k] = out.f_grf
-        self.tau[k] = out.tau[loop.torque_idx]
-        self.controller_us[k] = loop.last_controller_us
-        self.clipped[k] = out.clipped
-        self.qp_nonoptimal[k] = out.qp_nonoptimal
+        plan = state.plan
+        self.t[k] = state.t
+        self.com[k] = state.com_pos
+        self.com_ref[k] = plan.com_pos
+        self.dcm[k] = state.dcm
+        self.dcm_ref[k] = plan.dcm
+        self.feet[k] = state.feet_pos
+        self.feet_ref[k] = plan.foot_pos
+        self.foot_twist[k] = state.feet_twist
+        self.contact[k] = plan.contact
+        self.contact_weight[k] = plan.contact_weight
+        self.fz_measured[k] = state.wrench[:, 2]
+        self.cop[k] = measured_cop(state.wrench, state.feet_pos, plan.contact)
+        self.vrp_ref[k] = plan.vrp
+        self.angmom[k] = state.momentum[3:6]
+        self.waist_cos_tilt[k] = state.R_waist[2, 2]
+        self.f_grf[k] = state.f_grf
+        self.tau[k] = state.tau[state.torque_idx]
+        self.controller_us[k] = state.controller_us
+        self.clipped[k] = state.clipped
+        self.qp_nonoptimal[k] = state.qp_nonoptimal
         self.k = k + 1
 
     def view(self, name: str) -> np.ndarray:

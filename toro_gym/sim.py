@@ -23,6 +23,7 @@ import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym._validate import check_choice, check_range
+from toro_gym.command import Command, LoopState
 from toro_gym.constants import (
     ANKLE_FT_SITES,
     CONTROL_DT,
@@ -35,7 +36,7 @@ from toro_gym.constants import (
     TORQUE_JOINTS,
 )
 from toro_gym.control.dynamics import CentroidalDynamics
-from toro_gym.control.mpc import MomentumMPCConfig
+from toro_gym.control.mpc import WEIGHT_GROUPS, MomentumMPCConfig
 from toro_gym.control.mpc_tracking import MPCTracking
 from toro_gym.control.wbc import WBCConfig, WholeBodyController
 from toro_gym.estimation.momentum_kf import MomentumKF, MomentumKFConfig
@@ -51,7 +52,7 @@ of CoP error, which in the loop (the WBC tracks the MPC's plan, re-solved from t
 leaves a slow CoM drift: flat walk, 6 x 0.15 m at 0.7/0.3 s, mean DCM error 6.7 / 14.8 mm (x / y).
 Weighting the CoM (1 mm ~ 1) and linear momentum (0.1 kg m/s ~ 1) higher gives 0.3 / 0.2 mm
 (measured with ``eval.rollout --terrain flat --steps 6 --seconds 10``). The effort weight is 10x
-the MPC's default so that scaling it by 0.1 still changes the loop (``eval.mpc_sensitivity``: at
+the MPC's default so that scaling it by 0.1 still changes the loop (``studies.mpc_sensitivity``: at
 1e-4 the effort term was already negligible and x0.1 changed nothing)."""
 
 
@@ -162,6 +163,8 @@ class ClosedLoop:
         self.leg_idx = np.array([names.index(f"{s}_{j}") for s in ("left", "right") for j in LEG_JOINTS])
         self.pose_idx = np.array([i for i in range(len(names)) if i not in set(self.leg_idx)])
         self.torque_idx = self.bridge.joints.torque_idx
+        self.motor_dof = self.bridge.joints.mj_dof[self.torque_idx]
+        """MuJoCo dof addresses of ``TORQUE_JOINTS`` (the simulator's side: metrics and reward)."""
         self.tau_limit = np.full(len(names), np.inf)
         for n in TORQUE_JOINTS:
             self.tau_limit[names.index(n)] = m.jnt_actfrcrange[m.joint(n).id][1]
@@ -169,6 +172,7 @@ class ClosedLoop:
         self.neck_ids = np.array([m.actuator(n).id for n in NECK_JOINTS])
         self.sens_pos = np.array([m.sensor_adr[m.sensor(f"{n}_pos").id] for n in names])
         self.sens_vel = np.array([m.sensor_adr[m.sensor(f"{n}_vel").id] for n in names])
+        self.gyro_adr = m.sensor_adr[m.sensor("torso_gyro").id]
         self.sens_ft_idx = np.array([
             m.sensor_adr[m.sensor(f"{s}_ankle_{q}").id] + np.arange(3)
             for s in ("left", "right") for q in ("force", "torque")
@@ -205,9 +209,10 @@ class ClosedLoop:
         self.tick_count = 0
         self.read_state()
         self.dyn.update(self.q, self.v)
-        q_pose_ref = self.q[7:][self.pose_idx]
+        self.pose_nominal = self.q[7:][self.pose_idx]
+        """The posture task's standing references (``pose_idx`` order), rad."""
         self.wbc = WholeBodyController(
-            self.cfg.wbc, self.dyn, self.leg_idx, self.pose_idx, q_pose_ref, self.tau_limit
+            self.cfg.wbc, self.dyn, self.leg_idx, self.pose_idx, self.pose_nominal, self.tau_limit
         )
         self.wbc.R_waist_ref[:] = np.eye(3)
         self.neck_ref = self.q[7:][self.bridge.joints.neck_idx].copy()
@@ -217,6 +222,7 @@ class ClosedLoop:
         )
         self.reference = WalkingReference.from_gait(gait, left, right, self.dyn.x_c)
         self.sample = self.reference.sample(0.0)
+        self.plan_com_ref = self.sample.com_pva
         self.mpc = MPCTracking(self.cfg.mpc) if self.cfg.mpc is not None else None
         self.x_momentum = np.zeros(9)
         self.kf = None
@@ -225,10 +231,58 @@ class ClosedLoop:
             self.kf.reset(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
         self._prev_weight = self.sample.contact_weight.copy()
         self._ft_apex = np.zeros(2)  # each swing foot's F/T normal force while it rises (in the air)
-        self.com_ref = self.sample.com_pos.copy()
-        """The walking reference's CoM position at the last tick (what the metrics compare to)."""
+        self._n_cmd = np.rint(np.array([gait.t_ss, gait.t_ds]) / CONTROL_DT).astype(int)
+        self._t_nominal = (gait.t_ss, gait.t_ds)
+        self._offset_cmd = np.zeros(2)
+        self._posture_col = {self.joint_names[j]: i for i, j in enumerate(self.pose_idx)}
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
         self.diverged = False
+        self.state = LoopState(self)
+        """What the loop measured, estimated and commanded at its last tick (read-only views)."""
+        self.last_command = Command()
+        """The last :meth:`command` applied (the unmodified controller until then)."""
+
+    # ------------------------------------------------------------------ the boundary
+    def command(self, cmd: Command) -> None:
+        """Apply ``cmd``: the only way the outside changes the planner, the MPC weights and the
+        posture references. Timing and footholds are rounded to 1 ms and 1 mm, and the reference
+        is replanned only when the rounded values change; an unknown posture joint raises
+        ``ValueError`` listing the valid ones."""
+        t_ss = self._t_nominal[0] if cmd.t_ss is None else cmd.t_ss
+        t_ds = self._t_nominal[1] if cmd.t_ds is None else cmd.t_ds
+        n_cmd = np.rint(np.array([t_ss, t_ds]) / CONTROL_DT).astype(int)
+        offset = np.round(np.asarray(cmd.step_offset, dtype=float), 3)
+        if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
+            self.reference.replan(self.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
+                                  retime_current=cmd.retime_swing)
+            self._n_cmd = n_cmd
+            self._offset_cmd = offset
+        if self.mpc is not None:
+            self.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, cmd.mpc_weights)))
+        ref = self.wbc.q_pose_ref
+        ref[:] = self.pose_nominal
+        for name, value in cmd.posture:
+            if name not in self._posture_col:
+                raise ValueError(f"Command.posture: unknown joint {name!r}; valid: {list(self._posture_col)}")
+            ref[self._posture_col[name]] = value
+        self.last_command = cmd
+
+    def use_reference(self, wrap) -> None:
+        """Replace the walking reference by ``wrap(reference)``: an object with its sampling interface
+        (``sample``, ``revision``, ``schedule``...), e.g. an experiment's CoP circle about the standing
+        pose (``eval.cop_circle``). Call it right after construction or :meth:`reset`."""
+        self.reference = wrap(self.reference)
+        self.state = LoopState(self)
+
+    @property
+    def commanded_timing(self) -> tuple[float, float]:
+        """The (t_ss, t_ds) in force for the phases that start after now, rounded to 1 ms, s."""
+        return float(self._n_cmd[0] * CONTROL_DT), float(self._n_cmd[1] * CONTROL_DT)
+
+    @property
+    def commanded_offset(self) -> np.ndarray:
+        """The foothold offset in force, rounded to 1 mm, m (a copy)."""
+        return self._offset_cmd.copy()
 
     @property
     def t(self) -> float:
@@ -296,7 +350,6 @@ class ClosedLoop:
             self.reference.sample(self.t, self.sample)
         if self.cfg.early_touchdown and self._land_early_feet():
             self.reference.sample(self.t, self.sample)
-        self.com_ref[:] = self.sample.com_pos  # the planner's, before the MPC shapes it
         mpc = self.mpc
         if mpc is None:
             out = self.wbc.compute(self.sample, self.q[7:])
@@ -304,8 +357,8 @@ class ClosedLoop:
             if mpc.due(self.tick_count):
                 self.measure_momentum()
                 mpc.plan(self.t, self.x_momentum, self.reference)
-            mpc.apply(self.t, self.sample)
-            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d)
+            mpc.apply(self.t)
+            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d, mpc.com_ref)
             if self.prepare_ahead:
                 mpc.prepare_tick(self.tick_count, self.reference)
         d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
@@ -398,7 +451,7 @@ def run_loop(
     wall0 = time.perf_counter()
     for k in range(n):
         loop.tick()
-        rec.record(loop)
+        rec.record(loop.state)
         if frame_callback is not None and k % frame_every == 0:
             frame_callback(loop)
         if loop.fell():

@@ -14,11 +14,8 @@ layout, the CLI and the logged scalars are documented in docs/training.md.
 
 from __future__ import annotations
 
-import argparse
-import ast
 import contextlib
 import dataclasses
-import inspect
 import json
 import math
 import os
@@ -28,20 +25,21 @@ import signal
 import sys
 import tempfile
 import threading
-import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, BinaryIO, get_type_hints
 
 import gymnasium as gym
 import numpy as np
 import torch
+import tyro
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor, VecNormalize
+from tyro.constructors import PrimitiveConstructorSpec
 
 import toro_gym
 from toro_gym._validate import check_choice, check_range
@@ -61,13 +59,36 @@ POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_
 training run's values (the reward weights, terrain and challenge it may change)."""
 
 
+# The command line is tyro's, from TrainConfig (its fields' docstrings are the --help text). Two fields
+# keep a form other than tyro's default: env_kwargs is one JSON word (tyro's dict form is
+# "--env-kwargs KEY VALUE ..."), and target_kl also takes "none" (tyro's None is "None" only).
+def _json_object(args: list[str]) -> dict[str, Any]:
+    value = json.loads(args[0])
+    if not isinstance(value, dict):
+        raise ValueError(f"{args[0]!r} is not a JSON object")
+    return value
+
+
+def _optional_float(args: list[str]) -> float | None:
+    return None if args[0].strip().lower() == "none" else float(args[0])
+
+
+_JSON_OBJECT = PrimitiveConstructorSpec(
+    nargs=1, metavar="JSON", instance_from_str=_json_object, is_instance=lambda v: isinstance(v, dict),
+    str_from_instance=lambda v: [json.dumps(v)])
+_OPTIONAL_FLOAT = PrimitiveConstructorSpec(
+    nargs=1, metavar="FLOAT|none", instance_from_str=_optional_float,
+    is_instance=lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)),
+    str_from_instance=lambda v: [str(v).lower()])
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run depends on; saved as ``config.json`` beside the model."""
 
     env_id: str = "toro_gym/WalkMixed-v0"
     """Registered Gymnasium id (any; the toro_gym ids are registered by ``import toro_gym``)."""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: Annotated[dict[str, Any], _JSON_OBJECT] = field(default_factory=dict)
     """Keyword arguments of gym.make, as JSON, e.g. '{"episode_seconds": 10}'; an episode_seconds
     longer than the ids' 20 s also lengthens the TimeLimit."""
     out: Path = Path("runs/ppo")
@@ -104,7 +125,7 @@ class TrainConfig:
     """Value-loss coefficient."""
     max_grad_norm: float = 0.5
     """Gradient-norm clipping."""
-    target_kl: float | None = 0.03
+    target_kl: Annotated[float | None, _OPTIONAL_FLOAT] = 0.03
     """Stop a rollout's update epochs early once the approximate KL exceeds 1.5 x this; 'none' = never."""
     net_arch: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the policy and of the value network (separate networks)."""
@@ -228,67 +249,25 @@ class TrainConfig:
 
 
 # ---------------------------------------------------------------------------- command line
-def field_docs(cls: type) -> dict[str, str]:
-    """The docstring below each field of a dataclass (read from its source), whitespace collapsed."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
-def _optional_float(text: str) -> float | None:
-    return None if text.strip().lower() == "none" else float(text)
-
-
-def _json_object(text: str) -> dict:
-    value = json.loads(text)
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a JSON object")
-    return value
-
-
-def build_parser(cls: type = TrainConfig, prog: str = "python -m train.ppo") -> argparse.ArgumentParser:
-    """One ``--option`` per dataclass field (``_`` -> ``-``), its docstring and default as help.
-    Options not given stay absent from the parsed namespace (``argparse.SUPPRESS``), so that they
-    can override a saved config."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
-                                argument_default=argparse.SUPPRESS)
-    hints, docs, defaults = get_type_hints(cls), field_docs(cls), cls()
-    for f in dataclasses.fields(cls):
-        hint, default = hints[f.name], getattr(defaults, f.name)
-        shown = json.dumps(default) if isinstance(default, dict) else default
-        kw: dict[str, Any] = {"help": f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")}
-        if hint is bool:
-            kw["action"] = argparse.BooleanOptionalAction
-        elif get_origin(hint) is tuple:
-            kw.update(nargs="+", type=get_args(hint)[0], metavar="N")
-        elif hint == dict[str, Any]:
-            kw.update(type=_json_object, metavar="JSON")
-        elif get_origin(hint) in (Union, types.UnionType):  # X | None
-            kw.update(type=_optional_float if float in get_args(hint) else str)
-        else:
-            kw["type"] = hint
-        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **kw)
-    return p
+def _run_folder(out: Path = TrainConfig.out, resume: bool = TrainConfig.resume) -> tuple[Path, bool]:
+    return out, resume
 
 
 def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     """The run's config: the defaults, or with ``--resume`` the run's saved config.json, overridden by
-    the options given (raises ValueError naming a bad field)."""
-    given = vars(build_parser().parse_args(argv))
-    for name in ("net_arch", "init_action"):
-        if given.get(name) is not None:
-            given[name] = tuple(given[name])
+    the options given. A bad value (TrainConfig's ValueError, naming the field and its range) or a bad
+    option prints tyro's error and exits with status 2."""
+    prog = "python -m train.ppo"
+    # --resume merges the saved config.json with the options typed (the options typed win). tyro does not
+    # tell which options were typed, so the saved config becomes tyro's defaults instead: a first pass
+    # reads only --out and --resume (the rest is left unparsed, -h included), then tyro parses every
+    # option with default=<saved config>, and an option not typed keeps its saved value. A bad saved
+    # config.json raises ValueError here (from_json), outside tyro: main() prints it.
+    (out, resume), _ = tyro.cli(_run_folder, args=argv, prog=prog, return_unknown_args=True, add_help=False)
     base = TrainConfig()
-    out = Path(given.get("out", base.out))
-    if given.get("resume") and (out / CONFIG_FILE).exists():
+    if resume and (out / CONFIG_FILE).exists():
         base = TrainConfig.from_json(json.loads((out / CONFIG_FILE).read_text()))
-    return dataclasses.replace(base, **given)
+    return tyro.cli(TrainConfig, args=argv, prog=prog, description=__doc__.split("\n\n")[0], default=base)
 
 
 FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "use_sde",

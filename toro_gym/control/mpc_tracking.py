@@ -41,7 +41,8 @@ import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym.constants import CONTROL_DT
-from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig, u_to_wrenches
+from toro_gym.control.momentum_model import u_to_wrenches
+from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
 from toro_gym.planning.reference import ReferenceSample
 
 STAGES_PER_PIECE = 4
@@ -65,6 +66,9 @@ class MPCTracking:
         self._knots = np.arange(n + 1) * config.dt
         self.f_grf_d = np.zeros((2, 6))
         """(2, 6) planned foot wrenches at the last :meth:`apply`, world (LEFT, RIGHT)."""
+        self.com_ref = np.zeros((3, 3))
+        """(3, 3) the CoM position, velocity and acceleration references at the last :meth:`apply`
+        (rows), world: what the WBC's CoM task tracks instead of the planner's."""
         self._f_cur = np.zeros((2, 6))
         self._f_prev = np.zeros((2, 6))
         self._cur = np.zeros(13)  # (c0, l0, k0, F, t0) of the current plan
@@ -205,12 +209,13 @@ class MPCTracking:
             self._k_contact[i] = s.contact
         self._k_owner, self._k_revision, self._k_t = reference, reference.revision, t
 
-    def apply(self, t: float, sample) -> None:
-        """Overwrite the CoM references of ``sample`` with the plan integrated to time ``t`` (the
-        first stage's wrench held: exact for the momentum dynamics) and set ``f_grf_d``, both
-        cross-faded from the previous plan over the first MPC interval after a solve."""
+    def apply(self, t: float) -> None:
+        """Set ``com_ref`` to the plan integrated to time ``t`` (the first stage's wrench held: exact
+        for the momentum dynamics) and ``f_grf_d``, both cross-faded from the previous plan over the
+        first MPC interval after a solve."""
+        c = self.com_ref
         _apply(self._cur, self._prev, self._f_cur, self._f_prev, t, self.cfg.dt, self.m, self.g,
-               self.f_grf_d, sample.com_pos, sample.com_vel, sample.com_acc)
+               self.f_grf_d, c[0], c[1], c[2])
 
 
 @kernel

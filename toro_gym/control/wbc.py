@@ -222,15 +222,18 @@ class WholeBodyController:
         ref,
         q_joints: np.ndarray,
         f_grf_d: np.ndarray | None = None,
+        com_ref: np.ndarray | None = None,
     ) -> WBCOutput:
         """One control tick. ``ref``: a planner ``ReferenceSample``; ``q_joints``: joint positions;
         ``f_grf_d``: optional (2, 6) desired foot wrenches of (14) (the MPC's), else zero
-        regularization."""
+        regularization; ``com_ref``: optional (3, 3) CoM position, velocity and acceleration
+        references of (9) and (12) (the MPC's), else the planner's."""
         cfg, dyn, out = self.cfg, self.dyn, self.out
         alpha = self._alpha
         alpha[:] = ref.contact_weight if cfg.wrench_transition else ref.contact
+        c = ref.com_pva if com_ref is None else com_ref
         _tasks(
-            ref.com_pos, ref.com_vel, ref.com_acc, ref.foot_pos, ref.foot_vel, ref.foot_acc,
+            c[0], c[1], c[2], ref.foot_pos, ref.foot_vel, ref.foot_acc,
             ref.foot_rpy, ref.foot_angvel, ref.foot_angacc,
             dyn.x_c, dyn.xd_c, dyn.R_c, dyn.omega_c, dyn.p_feet, dyn.R_feet, dyn.J_feet, dyn.nu_feet,
             dyn.Jdot_nu_feet, dyn.Delta, dyn.Tdot, dyn.M_pin, dyn.data.C, self.leg_cols,

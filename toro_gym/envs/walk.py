@@ -10,27 +10,28 @@ reward, termination, arguments) is the docstring of :class:`WalkEnv`; the README
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from toro_gym import WALK_EPISODE_SECONDS, WALK_POLICY_DT
 from toro_gym._validate import check_choice, check_range
+from toro_gym.command import Command
 from toro_gym.constants import CONTROL_DT, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
-from toro_gym.control.arm_reflex import ArmReflex, ArmReflexConfig
 from toro_gym.control.mpc import WEIGHT_GROUPS
+from toro_gym.envs import rewards
+from toro_gym.envs.randomize import ChallengeConfig, apply_model_mismatch, episode_config
 from toro_gym.metrics import Recorder, rollout_metrics
-from toro_gym.planning.footsteps import SS, check_timing
+from toro_gym.planning.footsteps import check_timing
+from toro_gym.rules import ArmReflexConfig, arm_reflex, dcm_stepping
 from toro_gym.scenarios import default_config
-from toro_gym.sim import ClosedLoop, Push, SimConfig
+from toro_gym.sim import ClosedLoop, SimConfig
 from toro_gym.terrain import TERRAINS
 
 ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS), "step_x", "step_y")
@@ -62,131 +63,11 @@ OBS_CLIP = 100.0
 REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "energy")
 """Named reward terms; ``info["reward_<name>"]`` holds each, and they sum to the reward."""
 
-NOISE_PROFILE: dict[str, float] = dict(
-    base_noise_pos=0.002, base_noise_vel=0.02, base_noise_angvel=0.02,
-    joint_noise_pos=0.0005, joint_noise_vel=0.02, ft_noise_force=5.0, ft_noise_torque=0.5,
-)
-"""Sensor-noise standard deviations (SimConfig fields, SI) at ``ChallengeConfig.sensor_noise = 1``."""
-
-TERRAIN_RANDOMIZED: tuple[str, ...] = (
-    "rough_amplitude", "gravel_amplitude", "grass_amplitude", "mattress_stiffness", "mattress_damping"
-)
-"""``TerrainConfig`` fields scaled by ``ChallengeConfig.terrain_scale`` (each by its own factor)."""
-
 _G_WRENCH_F = 1.0 / (TOTAL_MASS * GRAVITY)
 _G_WRENCH_T = _G_WRENCH_F / 0.1
-_CONTACT_FZ = 0.05 * TOTAL_MASS * GRAVITY
-_DCM_SCALE = 0.01  # m: 1 cm of DCM error costs w_dcm per second
-_JUMP_SCALE = 10.0  # N m: a 10 N m torque step every tick costs w_torque_jump per second
-_POWER_SCALE = TOTAL_MASS * GRAVITY * 1.0  # W: m g times 1 m/s
 _MJ_INSTABILITY = tuple(
     getattr(mujoco.mjtWarning, w) for w in ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")
 )
-
-
-_OPENBLAS_SET_THREADS = (
-    "scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads"
-)
-
-
-def limit_blas_threads(n: int) -> int:
-    """Set the thread count of every OpenBLAS loaded in this process (numpy's and scipy's), as
-    threadpoolctl does; returns how many libraries were set (0 where none is found, e.g. not Linux).
-
-    The controller's linear algebra is many small products (6 x 35 Jacobians, the MPC's 21 x 21
-    blocks): BLAS threads only contend, the more so with one env worker per core (measured with the
-    MPC's former ``scipy.linalg.expm``: 1 thread ran the closed loop 7x faster than 2 on 2 busy
-    cores; see docs/env.md)."""
-    import ctypes
-
-    try:
-        with open("/proc/self/maps") as f:
-            paths = sorted({p for p in (ln.split()[-1] for ln in f) if "openblas" in p.rsplit("/", 1)[-1]})
-    except OSError:
-        return 0
-    count = 0
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for sym in _OPENBLAS_SET_THREADS:
-            if hasattr(lib, sym):
-                getattr(lib, sym)(ctypes.c_int(n))
-                count += 1
-                break
-    return count
-
-
-@dataclass(frozen=True)
-class ChallengeConfig:
-    """Randomization drawn at every reset from the env's ``np_random`` (all off at zero).
-
-    Pushes: horizontal forces on the torso of magnitude ``U[0.5, 1] * push_force`` in a uniformly
-    random direction, lasting ``push_duration``; the first at ``push_start + U[0, 1] push_interval``,
-    then every ``U[0.5, 1.5] * push_interval``. Terrain: each ``TERRAIN_RANDOMIZED`` field of the
-    terrain's ``TerrainConfig`` is multiplied by ``U[1 - terrain_scale, 1 + terrain_scale]``. Model
-    mismatch (the MuJoCo model only: the controller's pinocchio model keeps the nominal values):
-    every robot link's mass and inertia by ``U[1 - mass_scale, 1 + mass_scale]`` (independently),
-    every geom's sliding friction by one factor ``U[1 - friction_scale, 1 + friction_scale]``.
-    Sensor noise: the ``SimConfig`` noise fields set to ``sensor_noise * NOISE_PROFILE``.
-    """
-
-    push_force: float = 0.0
-    """Largest push magnitude, N; 0 = no pushes."""
-    push_duration: float = 0.2
-    """s."""
-    push_interval: float = 3.0
-    """Mean time between pushes, s."""
-    push_start: float = 1.0
-    """No push before this time, s."""
-    terrain_scale: float = 0.0
-    """Relative range of the terrain-parameter randomization."""
-    mass_scale: float = 0.0
-    """Relative range of the link-mass error."""
-    friction_scale: float = 0.0
-    """Relative range of the friction error."""
-    sensor_noise: float = 0.0
-    """Multiple of ``NOISE_PROFILE``."""
-
-    def __post_init__(self) -> None:
-        o = "ChallengeConfig"
-        check_range(o, "push_force", self.push_force, 0.0, 2000.0, "N")
-        check_range(o, "push_duration", self.push_duration, 0.0, 2.0, "s", lo_open=True)
-        check_range(o, "push_interval", self.push_interval, 0.1, 100.0, "s")
-        check_range(o, "push_start", self.push_start, 0.0, 100.0, "s")
-        check_range(o, "terrain_scale", self.terrain_scale, 0.0, 0.9)
-        check_range(o, "mass_scale", self.mass_scale, 0.0, 0.5)
-        check_range(o, "friction_scale", self.friction_scale, 0.0, 0.9)
-        check_range(o, "sensor_noise", self.sensor_noise, 0.0, 10.0)
-
-    @classmethod
-    def default(cls) -> ChallengeConfig:
-        """The calibrated challenge of ``WalkMixed-v0`` (zero-action fall rate in docs/env.md)."""
-        return cls(
-            push_force=80.0, push_duration=0.2, push_interval=4.0, push_start=1.0,
-            terrain_scale=0.1, mass_scale=0.05, friction_scale=0.1, sensor_noise=0.2,
-        )
-
-    @classmethod
-    def resolve(cls, value: bool | dict | ChallengeConfig | None) -> ChallengeConfig:
-        """``True`` = :meth:`default`, ``False``/``None`` = all off, a dict overrides fields of
-        :meth:`default` (unknown keys raise ``ValueError`` naming the valid ones)."""
-        if isinstance(value, cls):
-            return value
-        if value is None or value is False:
-            return cls()
-        if value is True:
-            return cls.default()
-        if isinstance(value, dict):
-            names = [f.name for f in dataclasses.fields(cls)]
-            bad = sorted(set(value) - set(names))
-            if bad:
-                raise ValueError(f"WalkEnv.challenge: unknown option(s) {bad}; valid: {names}")
-            return dataclasses.replace(cls.default(), **value)
-        raise ValueError(
-            f"WalkEnv.challenge = {value!r}: must be a bool, a dict of ChallengeConfig fields or one"
-        )
 
 
 CAMERA_DEFAULT = MappingProxyType({"distance": 3.2, "elevation": -20.0, "azimuth": 120.0})
@@ -245,18 +126,20 @@ class WalkEnv(gym.Env):
     | 9 or 10 | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping  | -    |
     |       |          | gain K = dcm_step_range a                                          |      |
 
-    ``arm`` (``toro_gym.control.arm_reflex``, not in the paper): the shoulders are torqued against the
+    ``arm`` (the rule ``toro_gym.rules.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
     reaction turns the torso back; the arms' spring about their standing pose goes from the posture
     task's ``k_pose`` at g = 0 (the unmodified controller) to ``ArmReflexConfig.stiffness`` at |g| = 1,
-    so the torque lasts (for |g| > 1 it is clamped at 0). Set every env step from the true torso state;
-    a negative gain is the opposite reflex.
+    so the torque lasts (for |g| > 1 it is clamped at 0). Set every env step from the loop's torso
+    orientation and rate (``LoopState``: the kinematics at the measured state); a negative gain is the
+    opposite reflex.
 
-    ``step_gain`` (DCM stepping, not in the paper; the foot-placement feedback of capture-point and
-    DCM walking controllers): the foothold offset becomes ``clip(step_range a_step + K (xi - xi_ref)_xy,
-    -step_range, step_range)`` (xi the DCM estimate, at the start of the env step), so the feet land
+    ``step_gain`` (the rule ``toro_gym.rules.dcm_stepping``, not in the paper; the foot-placement
+    feedback of capture-point and DCM walking controllers): the foothold offset becomes
+    ``clip(step_range a_step + K (xi - xi_ref)_xy, -step_range, step_range)`` (xi the DCM estimate,
+    at the start of the env step), so the feet land
     where the DCM has drifted and the VRP over them catches it. It is the ``dcm_foothold_k1_wide``
-    rule of ``eval.fall_factors`` at K = 1 (with its step ranges 0.2 / 0.06 m); K = 0 (a = 0) is the
+    rule of ``studies.fall_factors`` at K = 1 (with its step ranges 0.2 / 0.06 m); K = 0 (a = 0) is the
     unmodified controller; a negative K steps against the drift.
 
     Times are rounded to 1 ms and apply to every phase that starts after the current time (the
@@ -265,7 +148,7 @@ class WalkEnv(gym.Env):
     lift-off + t_ss, but no sooner than 0.15 s from now (a step cut short lands then; a swing within
     0.15 s of its touchdown keeps it), along its planned path: an early (or late) touchdown. Every
     change of the rounded t_ss re-times it again, so letting go of a cut slows the swing back. Off by
-    default: every rule tried with it fell more often than without it (README, Training). The
+    default: every rule tried with it fell more often than without it (docs/experiments.md). The
     foothold offset (rounded to 1 mm, in each step's heading frame, from the nominal footstep) applies
     to every step that has not landed, with the VRP over it (``WalkingReference.replan``; a swing in
     the air is retargeted while its horizontal motion has 0.15 s left); a landed step keeps its
@@ -362,7 +245,7 @@ class WalkEnv(gym.Env):
 
     ``timing_info`` is off by default so that the info is a function of seed and actions alone
     (gymnasium's ``check_env`` compares infos); ``blas_threads=1`` because the controller's many
-    small products only contend for BLAS threads (see :func:`limit_blas_threads`).
+    small products only contend for BLAS threads (set through ``threadpoolctl`` when the env is made).
 
     ## Version history
     - v0: first version.
@@ -428,7 +311,7 @@ class WalkEnv(gym.Env):
         self.camera_config = camera_config(default_camera_config)
         self.challenge = ChallengeConfig.resolve(challenge)
         if blas_threads is not None:
-            limit_blas_threads(int(blas_threads))
+            threadpool_limits(int(blas_threads), user_api="blas")
         self.base_config: SimConfig = default_config(terrain, episode_seconds)
         gait = self.base_config.gait
         t_min = max(0.02, gait.t_a)
@@ -461,8 +344,13 @@ class WalkEnv(gym.Env):
         self.dcm_stepping = dcm_stepping
         self.dcm_step_range = float(dcm_step_range)
         self.action_names = action_names(arm_reflex, dcm_stepping)
-        self._i_arm = self.action_names.index("arm") if arm_reflex else None
-        self._i_step_gain = self.action_names.index("step_gain") if dcm_stepping else None
+        names = self.action_names
+        self._action_idx = {
+            "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
+            "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
+            "step": np.array([names.index("step_x"), names.index("step_y")]),
+            **{name: names.index(name) for name in OPTIONAL_ACTIONS.values() if name in names},
+        }
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
                        for name, n in OBS_FIELDS)
         self.observation_names = tuple(
@@ -473,12 +361,10 @@ class WalkEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-OBS_CLIP, OBS_CLIP, (n_obs,), np.float32)
         self.v_nom = abs(gait.step_length) / (gait.t_ss + gait.t_ds)
         self._t_nominal = np.array([gait.t_ss, gait.t_ds])
-        self._n_nominal = np.rint(self._t_nominal / CONTROL_DT).astype(int)
         # per-step buffers (row 0 of tau holds the previous tick's torque)
         self._tau = np.zeros((k + 1, len(TORQUE_JOINTS)))
         self._qd = np.zeros((k, len(TORQUE_JOINTS)))
-        self._xc = np.zeros((k, 3))
-        self._xdc = np.zeros((k, 3))
+        self._dcm_buf = np.zeros((k, 3))
         self._dcm_ref = np.zeros((k, 3))
         self._us = np.zeros(k)
         self._qp_bad = np.zeros(k, dtype=bool)
@@ -493,8 +379,6 @@ class WalkEnv(gym.Env):
         self.sim_config: SimConfig | None = None
         self._renderer = None
         self._viewer = None
-        self.arms: ArmReflex | None = None
-        """The episode's arm reflex (its joints, standing pose and ranges) with ``arm_reflex``, else None."""
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -502,24 +386,18 @@ class WalkEnv(gym.Env):
         so ``reset(seed=N)`` with a zero action reproduces ``eval.rollout --seed N``."""
         super().reset(seed=seed)
         loop_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
-        self.sim_config = self._episode_config()
+        self.sim_config = episode_config(self.base_config, self.challenge, self.np_random,
+                                         self.episode_seconds)
         self.loop = loop = ClosedLoop(self.sim_config, loop_seed)
         loop.prepare_ahead = False  # each action sets new MPC weights: a preparation ahead would be void
         self.loop_seed = loop_seed
-        self._apply_model_mismatch()
-        m = loop.model
-        self._gyro_adr = m.sensor_adr[m.sensor("torso_gyro").id]
-        self._imu_site = m.site("torso_imu").id
-        self._dof_idx = loop.bridge.joints.mj_dof[loop.torque_idx]
+        apply_model_mismatch(loop.model, loop.data, loop.pelvis_id, self.challenge, self.np_random)
+        self._dof_idx = loop.motor_dof
         self._robot_body = loop.pelvis_id
-        sched = loop.reference.schedule
-        self._walk_window = (sched.starts[1], sched.starts[-1]) if sched.n_phases > 1 else (0.0, 0.0)
-        self._n_cmd = self._n_nominal.copy()
+        self._walk_window = loop.state.walk_window
         self._mult = np.ones(len(WEIGHT_GROUPS))
-        self._offset_cmd = np.zeros(2)
         self._prev_action = np.zeros(len(self.action_names))
-        self.arms = ArmReflex(loop) if self.arm_reflex else None
-        np.take(loop.wbc.out.tau, loop.torque_idx, out=self._tau[0])
+        np.take(loop.state.tau, loop.state.torque_idx, out=self._tau[0])
         self._x0 = float(loop.data.subtree_com[self._robot_body][0])
         self._x_prev = self._x0
         self._clipped_total = 0
@@ -538,42 +416,6 @@ class WalkEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, info
-
-    def _episode_config(self) -> SimConfig:
-        """The terrain's default experiment with this episode's challenge draws."""
-        cfg, ch, rng = self.base_config, self.challenge, self.np_random
-        changes: dict[str, Any] = {}
-        if ch.push_force > 0:
-            pushes = []
-            t = ch.push_start + rng.uniform(0.0, 1.0) * ch.push_interval
-            while t < self.episode_seconds:
-                mag = ch.push_force * rng.uniform(0.5, 1.0)
-                ang = rng.uniform(0.0, 2.0 * math.pi)
-                pushes.append(Push(float(t), (mag * math.cos(ang), mag * math.sin(ang)), ch.push_duration))
-                t += ch.push_interval * rng.uniform(0.5, 1.5)
-            changes["pushes"] = tuple(pushes)
-        if ch.terrain_scale > 0:
-            tc = cfg.terrain
-            s = ch.terrain_scale
-            scaled = {n: getattr(tc, n) * rng.uniform(1.0 - s, 1.0 + s) for n in TERRAIN_RANDOMIZED}
-            changes["terrain"] = dataclasses.replace(tc, **scaled)
-        if ch.sensor_noise > 0:
-            changes.update({n: ch.sensor_noise * s for n, s in NOISE_PROFILE.items()})
-        return dataclasses.replace(cfg, **changes) if changes else cfg
-
-    def _apply_model_mismatch(self) -> None:
-        """Scale the MuJoCo model's link masses and friction (the controller keeps its nominal model)."""
-        ch, rng, loop = self.challenge, self.np_random, self.loop
-        m = loop.model
-        if ch.mass_scale > 0:
-            robot = np.flatnonzero(m.body_rootid == loop.pelvis_id)
-            s = rng.uniform(1.0 - ch.mass_scale, 1.0 + ch.mass_scale, robot.size)
-            m.body_mass[robot] *= s
-            m.body_inertia[robot] *= s[:, None]
-        if ch.friction_scale > 0:
-            m.geom_friction[:, 0] *= rng.uniform(1.0 - ch.friction_scale, 1.0 + ch.friction_scale)
-        if ch.mass_scale > 0 or ch.friction_scale > 0:
-            mujoco.mj_forward(m, loop.data)
 
     # ------------------------------------------------------------------ step
     def step(self, action):
@@ -613,54 +455,41 @@ class WalkEnv(gym.Env):
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     def _apply_action(self, a: np.ndarray) -> None:
-        """Timing and foothold residuals (replan only when the rounded commands change), weight
-        multipliers, the DCM stepping and arm reflex gains."""
-        loop = self.loop
-        n_cmd = np.rint(self._t_nominal * (1.0 + self.timing_range * a[0:2]) / CONTROL_DT).astype(int)
-        step = self.step_range * a[7:9]
-        if self._i_step_gain is not None:
-            # the env's plans walk along +x (default_config has no turn): the world frame is every
-            # step's heading frame, in which the offset is given
-            k = self.dcm_step_range * float(a[self._i_step_gain])
-            xi_err = self._dcm()[:2] - loop.sample.dcm[:2]
-            step = np.clip(step + k * xi_err, -self.step_range, self.step_range)
-        offset = np.round(step, 3)
-        if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
-            loop.reference.replan(loop.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
-                                  retime_current=self.retime_swing)
-            self._n_cmd = n_cmd
-            self._offset_cmd = offset
-        self._mult[:] = 10.0 ** (self.weight_decades * a[2:7])
-        if loop.mpc is not None:
-            loop.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, self._mult.tolist())))
-        if self.arms is not None:
-            g, c = self.arm_range * float(a[self._i_arm]), self.arm_config
-            k_pose = loop.cfg.wbc.k_pose
-            stiffness = max(0.0, k_pose - abs(g) * (k_pose - c.stiffness))  # k_pose at g = 0: the baseline
-            self.arms.update(loop, g * c.k_p, g * c.k_d, c.deadzone_deg, stiffness)
+        """The action's :class:`~toro_gym.command.Command` (timing and foothold residuals, weight
+        multipliers), amended by the DCM stepping and arm reflex rules at the action's gains."""
+        loop, i = self.loop, self._action_idx
+        t_ss, t_ds = self._t_nominal * (1.0 + self.timing_range * a[i["timing"]])
+        self._mult[:] = 10.0 ** (self.weight_decades * a[i["weights"]])
+        step = self.step_range * a[i["step"]]
+        cmd = Command(t_ss=float(t_ss), t_ds=float(t_ds), step_offset=(float(step[0]), float(step[1])),
+                      retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()))
+        if self.dcm_stepping:
+            gain = self.dcm_step_range * float(a[i["step_gain"]])
+            cmd = dcm_stepping(loop.state, cmd, gain, self.step_range)
+        if self.arm_reflex:
+            cmd = arm_reflex(loop.state, cmd, self.arm_range * float(a[i["arm"]]), self.arm_config)
+        loop.command(cmd)
 
     def _run_ticks(self) -> tuple[int, str]:
         """Up to ``ticks_per_step`` ticks; stops at a fall or divergence. Returns (ticks run, reason)."""
-        loop, rec, d = self.loop, self.recorder, self.loop.data
-        dyn, sample, out = loop.dyn, loop.sample, loop.wbc.out
-        tau, qd, xc, xdc, dref = self._tau, self._qd, self._xc, self._xdc, self._dcm_ref
-        tidx, didx = loop.torque_idx, self._dof_idx
+        loop, rec, st = self.loop, self.recorder, self.loop.state
+        tau, qd, dcm, dref = self._tau, self._qd, self._dcm_buf, self._dcm_ref
+        tidx, qvel, didx = st.torque_idx, loop.data.qvel, self._dof_idx
         reason = ""
         i = 0
         left = self._episode_ticks - loop.tick_count  # the last step ends at episode_seconds
         for i in range(max(1, min(self.ticks_per_step, left))):
             loop.tick()
             if rec is not None:
-                rec.record(loop)
-            np.take(out.tau, tidx, out=tau[i + 1])
+                rec.record(st)
+            np.take(st.tau, tidx, out=tau[i + 1])
             if loop.tick_count == 1:  # no torque before the first tick: no jump either
                 tau[i] = tau[i + 1]
-            np.take(d.qvel, didx, out=qd[i])
-            xc[i] = dyn.x_c
-            xdc[i] = dyn.xd_c
-            dref[i] = sample.dcm
-            self._us[i] = loop.last_controller_us
-            self._qp_bad[i] = out.qp_nonoptimal
+            np.take(qvel, didx, out=qd[i])  # the reward's mechanical power: ground truth
+            dcm[i] = st.dcm
+            dref[i] = st.plan.dcm
+            self._us[i] = st.controller_us
+            self._qp_bad[i] = st.qp_nonoptimal
             if loop.fell():
                 reason = "diverged" if loop.diverged or self._unstable() else "fell"
                 break
@@ -678,69 +507,59 @@ class WalkEnv(gym.Env):
         return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
 
     def _reward_terms(self, n: int, seconds: float, reason: str) -> dict[str, float]:
+        """Each weighted term of :mod:`toro_gym.envs.rewards` over the ``n`` ticks just run."""
         w, loop = self.reward_weights, self.loop
-        x = float(loop.data.subtree_com[self._robot_body][0])
+        x = float(loop.data.subtree_com[self._robot_body][0])  # ground truth: the reward may use it
         dx = x - self._x_prev if math.isfinite(x) else 0.0
         self._x_prev = x if math.isfinite(x) else self._x_prev
         self._step_jump = 0.0
         if n == 0 or reason in ("diverged", "error"):
             self._tau[0] = self._tau[n]
-            return {"alive": 0.0, "progress": 0.0, "dcm": 0.0, "torque_jump": 0.0, "energy": 0.0}
+            return dict.fromkeys(REWARD_TERMS, 0.0)
         t0 = loop.t - seconds
         lo, hi = self._walk_window
         walking = max(0.0, min(loop.t, hi) - max(t0, lo))  # seconds of nominal walking in this step
-        progress = min(dx, self.v_nom * walking) / self.v_nom if self.v_nom > 0 else 0.0
-        b = loop.wbc.b
-        e = self._xc[:n, :2] + b * self._xdc[:n, :2] - self._dcm_ref[:n, :2]
-        dcm = float(np.sqrt((e * e).sum(axis=1)).sum()) * CONTROL_DT / _DCM_SCALE
-        jumps = np.abs(np.diff(self._tau[: n + 1], axis=0)).max(axis=1)
-        self._step_jump = float(jumps.max())
-        jump = float(jumps.sum()) * CONTROL_DT / _JUMP_SCALE
-        energy = float(np.abs(self._tau[1 : n + 1] * self._qd[:n]).sum()) * CONTROL_DT / _POWER_SCALE
-        self._tau[0] = self._tau[n]
-        return {
-            "alive": w["alive"] * seconds,
-            "progress": w["progress"] * progress,
-            "dcm": -w["dcm"] * dcm,
+        jump, self._step_jump = rewards.torque_jump(self._tau[: n + 1])
+        terms = {
+            "alive": w["alive"] * rewards.alive(seconds),
+            "progress": w["progress"] * rewards.progress(dx, walking, self.v_nom),
+            "dcm": -w["dcm"] * rewards.dcm(self._dcm_buf[:n, :2], self._dcm_ref[:n, :2]),
             "torque_jump": -w["torque_jump"] * jump,
-            "energy": -w["energy"] * energy,
+            "energy": -w["energy"] * rewards.energy(self._tau[1 : n + 1], self._qd[:n]),
         }
+        self._tau[0] = self._tau[n]
+        return terms
 
     # ------------------------------------------------------------------ observation and info
-    def _dcm(self) -> np.ndarray:
-        """The controller's DCM estimate ``xi = x_c + b xdot_c`` (paper eq. (1)), world, m."""
-        dyn = self.loop.dyn
-        return dyn.x_c + self.loop.wbc.b * dyn.xd_c
-
     def _observation(self) -> np.ndarray:
         loop, o, s = self.loop, self._obs, self._obs_slices
-        d, dyn, ref = loop.data, loop.dyn, loop.sample
-        R = d.site_xmat[self._imu_site]
-        o[s["gravity_torso"]] = -R[6:9]  # R^T (0, 0, -1): the third row of R, negated
-        o[s["angvel_torso"]] = d.sensordata[self._gyro_adr : self._gyro_adr + 3]
+        st = loop.state
+        plan = st.plan
+        o[s["gravity_torso"]] = -st.R_torso[2]  # R^T (0, 0, -1): the third row of R, negated
+        o[s["angvel_torso"]] = st.gyro
         sigma = self.sim_config.base_noise_angvel
         if sigma > 0:
             o[s["angvel_torso"]] += self.np_random.normal(0.0, sigma, 3)
-        o[s["com_err"]] = 10.0 * (dyn.x_c - loop.com_ref)
-        o[s["dcm_err"]] = 10.0 * (self._dcm() - ref.dcm)
-        o[s["com_vel"]] = dyn.h_g[0:3] / dyn.mass
-        o[s["angmom"]] = 0.1 * dyn.h_g[3:6]
+        o[s["com_err"]] = 10.0 * (st.com_pos - plan.com_pos)
+        o[s["dcm_err"]] = 10.0 * (st.dcm - plan.dcm)
+        o[s["com_vel"]] = st.momentum[0:3] / st.mass
+        o[s["angmom"]] = 0.1 * st.momentum[3:6]
         for name, foot in (("wrench_left", LEFT), ("wrench_right", RIGHT)):
             sl = s[name]
-            o[sl.start : sl.start + 3] = loop.ft_wrench[foot, 0:3] * _G_WRENCH_F
-            o[sl.start + 3 : sl.stop] = loop.ft_wrench[foot, 3:6] * _G_WRENCH_T
-        o[s["contact"]] = loop.ft_wrench[:, 2] > _CONTACT_FZ
-        o[s["contact_weight"]] = ref.contact_weight
-        o[s["phase"]] = ref.phase
-        o[s["single_support"]] = float(loop.reference.schedule.kinds[ref.phase_index] == SS)
-        duration = loop.reference.duration
+            o[sl.start : sl.start + 3] = st.wrench[foot, 0:3] * _G_WRENCH_F
+            o[sl.start + 3 : sl.stop] = st.wrench[foot, 3:6] * _G_WRENCH_T
+        o[s["contact"]] = st.contact_measured
+        o[s["contact_weight"]] = plan.contact_weight
+        o[s["phase"]] = plan.phase
+        o[s["single_support"]] = float(st.single_support)
+        duration = st.plan_duration
         o[s["plan_progress"]] = min(1.0, loop.t / duration) if duration > 0 else 1.0
         if self.timing_range > 0:
-            o[s["timing"]] = (self._n_cmd * CONTROL_DT / self._t_nominal - 1.0) / self.timing_range
+            o[s["timing"]] = (np.array(loop.commanded_timing) / self._t_nominal - 1.0) / self.timing_range
         else:
             o[s["timing"]] = 0.0
         o[s["weights"]] = np.log10(self._mult) / self.weight_decades if self.weight_decades > 0 else 0.0
-        np.divide(self._offset_cmd, self.step_range, out=o[s["step_offset"]], where=self.step_range > 0)
+        np.divide(loop.commanded_offset, self.step_range, out=o[s["step_offset"]], where=self.step_range > 0)
         o[s["prev_action"]] = self._prev_action
         np.nan_to_num(o, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
         np.clip(o, -OBS_CLIP, OBS_CLIP, out=o)
@@ -748,20 +567,22 @@ class WalkEnv(gym.Env):
 
     def _info(self, *, reason: str, error: str, terms: dict[str, float], n_ticks: int, clipped: int) -> dict:
         loop = self.loop
-        dyn, ref, w = loop.dyn, loop.sample, loop.ft_wrench
-        n = n_ticks
+        st = loop.state
+        w, n = st.wrench, n_ticks
+        t_ss, t_ds = loop.commanded_timing
+        contact = st.contact_measured
         info = {
             "fell": reason != "",  # any early end: a diverged or failed simulation counts as a fall
             "termination_reason": reason,
             "error": error,
             "distance_m": float(loop.data.subtree_com[self._robot_body][0] - self._x0),
             "sim_time_s": loop.t,
-            "com_pos": dyn.x_c.copy(),
-            "com_ref": loop.com_ref.copy(),
-            "dcm": self._dcm(),
-            "dcm_ref": ref.dcm.copy(),
-            "contact_left": bool(w[LEFT, 2] > _CONTACT_FZ),
-            "contact_right": bool(w[RIGHT, 2] > _CONTACT_FZ),
+            "com_pos": st.com_pos.copy(),
+            "com_ref": st.plan.com_pos.copy(),
+            "dcm": st.dcm.copy(),
+            "dcm_ref": st.plan.dcm.copy(),
+            "contact_left": bool(contact[LEFT]),
+            "contact_right": bool(contact[RIGHT]),
             "wrench_left": w[LEFT].copy(),
             "wrench_right": w[RIGHT].copy(),
             "tau_max_jump": self._step_jump,
@@ -769,9 +590,9 @@ class WalkEnv(gym.Env):
             "controller_us": float(self._us[:n].mean()) if n > 0 and self.timing_info else 0.0,
             "action_clipped": clipped,
             "action_clipped_total": self._clipped_total,
-            "t_ss": float(self._n_cmd[0] * CONTROL_DT),
-            "t_ds": float(self._n_cmd[1] * CONTROL_DT),
-            "step_offset": self._offset_cmd.copy(),
+            "t_ss": t_ss,
+            "t_ds": t_ds,
+            "step_offset": loop.commanded_offset,
         }
         for name in REWARD_TERMS:
             info[f"reward_{name}"] = terms[name]

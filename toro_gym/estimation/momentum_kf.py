@@ -30,7 +30,7 @@ from scipy.linalg import lapack
 
 from toro_gym._validate import check_range
 from toro_gym.constants import GRAVITY, LEFT, RIGHT, TOTAL_MASS
-from toro_gym.control.mpc import momentum_rollout, wrenches_to_u
+from toro_gym.control.momentum_model import momentum_rollout, wrenches_to_u
 
 N_STATE = 15
 

@@ -111,6 +111,7 @@ class ReferenceSample:
     __slots__ = (
         "_com",
         "_feet",
+        "com_pva",
         "com_pos",
         "com_vel",
         "com_acc",
@@ -135,6 +136,8 @@ class ReferenceSample:
         self._com = np.zeros(18)
         for name, sl in SLICES.items():
             setattr(self, name, self._com[sl])
+        self.com_pva = self._com[0:9].reshape(3, 3)
+        """(3, 3) rows ``com_pos``, ``com_vel``, ``com_acc`` (the same memory)."""
         self._feet = np.zeros((6, 2, 3))
         self.foot_pos = self._feet[0]
         """(2, 3) sole centres."""

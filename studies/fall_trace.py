@@ -1,6 +1,7 @@
 """How the challenge course's falls develop: a trace of zero-action episodes, env step by env step.
+Figure: `docs/img/fall_trace_124.png` (docs/experiments.md, how a fall develops).
 
-    python -m eval.fall_trace --seeds 124 125 [--from 8.9] [--seconds S] [--workers 2] [--json OUT]
+    python -m studies.fall_trace --seeds 124 125 [--from 8.9] [--seconds S] [--workers 2] [--json OUT]
         [--png OUT]
 
 Each seed is one ``toro_gym/WalkMixed-v0`` episode with the zero action (the baseline). Every env step
@@ -71,9 +72,9 @@ def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
     while not done:
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-        w = loop.ft_wrench
+        w = loop.state.wrench
         tr["t"].append(round(loop.t, 4))
-        tr["contact"].append([bool(c) for c in loop.sample.contact])
+        tr["contact"].append([bool(c) for c in loop.state.plan.contact])
         tr["dcm_err_cm"].append((100.0 * (info["dcm"] - info["dcm_ref"])[:2]).round(2).tolist())
         tr["torso_tilt_deg"].append(round(tilt_deg(float(d.xmat[loop.torso_id][8])), 2))
         tr["sole_tilt_deg"].append([round(tilt_deg(float(d.site_xmat[s][8])), 2) for s in loop.sole_site_ids])
@@ -194,7 +195,7 @@ def plot(ep: dict[str, Any], path: Path) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m eval.fall_trace", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.fall_trace", description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", required=True, help="episode seeds (reset(seed=...))")
     p.add_argument("--from", dest="t_from", type=float, default=0.0, help="keep the trace from this time, s")
     p.add_argument("--seconds", type=float, default=None, help="simulated time per episode (default: 20 s)")

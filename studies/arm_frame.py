@@ -1,6 +1,8 @@
 """The arm reflex seen from the front: the baseline and the reflex (``arm`` = 1) on one mixed-course seed.
+Figure: `docs/img/arm_reflex_124.png` (docs/experiments.md, the arm reflex).
 
-    MUJOCO_GL=egl python -m eval.arm_frame --seed 124 --from 9.5 --to 10.6 --png docs/img/arm_reflex_124.png
+    MUJOCO_GL=egl python -m studies.arm_frame --seed 124 --from 9.5 --to 10.6 \
+        --png docs/img/arm_reflex_124.png
 
 Both run ``toro_gym/WalkMixed-v0`` with ``arm_reflex=True`` and a constant action, zero except ``arm``
 (0: the baseline, 1: the reflex at full gain). Between ``--from`` and ``--to`` (s) every 0.1 s, the
@@ -16,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.retime_cost import FRONT_VIEW  # also sets MUJOCO_GL=egl before mujoco loads
+from studies.retime_cost import FRONT_VIEW
 from toro_gym.metrics import tilt_deg
+from toro_gym.rules import ARM_REFLEX_JOINTS
 
 
 def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.ndarray, dict[str, float]]:
@@ -31,7 +34,10 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
                    height=400, default_camera_config=FRONT_VIEW)
     env.reset(seed=seed)
     u = env.unwrapped
-    loop, arms = u.loop, u.arms
+    loop = u.loop
+    st = loop.state
+    idx = np.array([st.joint_names.index(n) for n in ARM_REFLEX_JOINTS])
+    q0 = np.array([st.posture_nominal[st.posture_joints.index(n)] for n in ARM_REFLEX_JOINTS])
     a = np.zeros(len(u.action_names), np.float32)
     a[u.action_names.index("arm")] = gain
     best: dict[str, float] = {}
@@ -42,7 +48,7 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
         done = terminated or truncated  # a fall ends the episode: no frame after it
         if loop.t >= t_from and round(loop.t * 10.0, 6) % 1.0 == 0.0:
             tilt = tilt_deg(float(loop.data.xmat[loop.torso_id][8]))
-            arm = math.degrees(float(np.abs(loop.q[arms.q_idx] - arms.q0).max()))
+            arm = math.degrees(float(np.abs(st.q_joints[idx] - q0).max()))
             key = tilt if gain == 0.0 else arm
             if frame is None or key > best["key"]:
                 best = {"key": key, "t": round(loop.t, 2), "tilt_deg": round(tilt, 1),
@@ -56,7 +62,7 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.arm_frame", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.arm_frame", description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=124, help="the reset seed of both episodes")
     p.add_argument("--from", dest="t_from", type=float, default=9.5, help="first time considered, s")
     p.add_argument("--to", dest="t_to", type=float, default=10.6, help="last time considered, s")

@@ -1,6 +1,7 @@
 """What landing the swing in the air early costs on undisturbed ground: re-timed or cut short.
+Figure: `docs/img/retime_roll.png` and the re-timing cost table (docs/experiments.md).
 
-    python -m eval.retime_cost [--terrains flat grass] [--step 3] [--json OUT] [--frame PNG]
+    python -m studies.retime_cost [--terrains flat grass] [--step 3] [--json OUT] [--frame PNG]
 
 One episode per case, no challenge, the zero action throughout, and at a point ``at`` (fraction) of step
 ``step``'s swing one of two changes. Re-timed (``WalkEnv(retime_swing=True)``): the ``t_ss`` action ``a``
@@ -20,20 +21,16 @@ which the stance foot has to realize), and ``fell``. ``--frame`` writes the firs
 
 from __future__ import annotations
 
-import os
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --frame (before mujoco loads)
+import numpy as np
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from eval._io import emit_json  # noqa: E402
-from toro_gym.metrics import tilt_deg  # noqa: E402
-from toro_gym.terrain import TERRAINS  # noqa: E402
+from eval._io import emit_json
+from toro_gym.metrics import tilt_deg
+from toro_gym.terrain import TERRAINS
 
 CASES: tuple[tuple[float, float, float | None], ...] = (
     (0.3, 0.0, None), (0.3, -0.33, None), (0.3, -0.66, None), (0.3, -1.0, None), (0.5, -1.0, None),
@@ -76,7 +73,7 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
         td = loop.reference.single_support_intervals()[step][1]
         if cut_s is not None and t_on <= loop.t < td and loop.t + cut_s < td:
             planned = loop.reference.footsteps[k].pose.pos
-            loop.reference.cut_swing(loop.t, loop.t + cut_s, (loop.sample.foot_pos[foot, 0], planned[1]))
+            loop.reference.cut_swing(loop.t, loop.t + cut_s, (loop.state.plan.foot_pos[foot, 0], planned[1]))
             td = loop.reference.single_support_intervals()[step][1]
         a[i_tss] = action if t_on <= loop.t < td else 0.0
         _, _, terminated, truncated, info = env.step(a)
@@ -91,7 +88,7 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
             tilt = max(tilt, tilt_now)
             err = max(err, float(np.hypot(*(info["dcm"] - info["dcm_ref"])[:2])))
             if loop.t < td:
-                acc = max(acc, float(np.abs(loop.sample.foot_acc[foot]).max()))
+                acc = max(acc, float(np.abs(loop.state.plan.foot_acc[foot]).max()))
     ref = loop.reference
     times = np.arange(t_on, min(td0 + 1.5, loop.t), 0.001)
     vrp = ref.sample_many(times)["vrp"][:, :2]
@@ -110,7 +107,7 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m eval.retime_cost", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.retime_cost", description=__doc__.splitlines()[0])
     p.add_argument("--terrains", nargs="+", default=["flat", "grass"], metavar="NAME",
                    help=f"terrains; valid: {', '.join(TERRAINS)}")
     p.add_argument("--step", type=int, default=3, help="which step's swing is cut (0-based)")

@@ -1,6 +1,7 @@
 """What drives the baseline's falls on the mixed challenge course: one factor changed at a time.
+Figures: the fall-factor and rule tables of docs/experiments.md (the rules alone on the test seeds).
 
-    python -m eval.fall_factors --episodes 24 --seeds-from 100 --json out/fall_factors.json \
+    python -m studies.fall_factors --episodes 24 --seeds-from 100 --json out/fall_factors.json \
         [--variants baseline no_pushes ...] [--markdown out/fall_factors.md]
 
 Every variant runs ``toro_gym/WalkMixed-v0`` on the same seeds (episode ``i`` is ``reset(seed=seeds_from
@@ -44,8 +45,8 @@ import numpy as np
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
 from toro_gym.constants import FOOT_WIDTH, LEFT
-from toro_gym.control.arm_reflex import ArmReflex
 from toro_gym.metrics import tilt_deg
+from toro_gym.rules import ArmReflexConfig
 
 ENV_ID = "toro_gym/WalkMixed-v0"
 
@@ -389,15 +390,23 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         kw["challenge"] = dict(v.challenge)
     if task["seconds"] is not None:
         kw["episode_seconds"] = task["seconds"]
+    arms = any(v.arm_reflex) or v.arm_stiffness is not None
+    if arms:  # the env's arm reflex at gain 1 with the variant's gains
+        kw.update(arm_reflex=True, arm_range=1.0)
     env = gym.make(ENV_ID, **make_kwargs(kw))
     u = env.unwrapped
     u.base_config = with_overrides(u.base_config, v.config)
     action = constant_action(v, u.action_names)
+    if arms:
+        k_pose = u.base_config.wbc.k_pose
+        u.arm_config = ArmReflexConfig(k_p=v.arm_reflex[0], k_d=v.arm_reflex[1],
+                                       deadzone_deg=v.arm_reflex_deadzone_deg,
+                                       stiffness=k_pose if v.arm_stiffness is None else v.arm_stiffness)
+        action[u.action_names.index("arm")] = 1.0
     foothold = slice(u.action_names.index("step_x"), u.action_names.index("step_y") + 1)
     i_tss = u.action_names.index("t_ss")
     _, info = env.reset(seed=task["seed"])
     loop = u.loop
-    arms = ArmReflex(loop) if any(v.arm_reflex) or v.arm_stiffness is not None else None
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
     cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
@@ -407,16 +416,16 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     while not done:
         t = loop.t
         while len(push_classes) < len(pushes) and pushes[len(push_classes)].t <= t:
-            push_classes.append(push_class(pushes[len(push_classes)].force, tuple(loop.sample.contact)))
+            push_classes.append(push_class(pushes[len(push_classes)].force, tuple(loop.state.plan.contact)))
         err = info["dcm"] - info["dcm_ref"]
-        contact = tuple(loop.sample.contact)
+        contact = tuple(loop.state.plan.contact)
         single = contact[0] != contact[1]
         towards = inward_error(err, contact)
         if v.dcm_foothold_gain:
             tau = None
             if v.dcm_foothold_predict:
                 tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
-            action[foothold] = dcm_foothold_action(err, v.dcm_foothold_gain, u.step_range, tau, loop.wbc.b)
+            action[foothold] = dcm_foothold_action(err, v.dcm_foothold_gain, u.step_range, tau, loop.state.b)
         ask: float | None = None  # the timing rule's t_ss action this step (None: nothing to say)
         if v.dcm_timing_scale and (single or not v.inward_timing):
             rule_err = np.array([max(0.0, towards), 0.0]) if v.inward_timing else err
@@ -439,20 +448,18 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                     stance_y = ref.plan.feet_before(k)[1 - step.foot].y
                     target = capture_target(capture, stance_y, step.foot)
                 else:
-                    target = cut_swing_target(loop.sample.foot_pos[step.foot, :2], step.pose.pos[:2], err)
+                    target = cut_swing_target(loop.state.plan.foot_pos[step.foot, :2], step.pose.pos[:2], err)
                 if ref.cut_swing(t, t + CUT_LANDING_S, target, anchor):
                     cut.add(k)
         if v.tilt_reflex_deg:
-            torso_z = loop.data.xmat[loop.torso_id][2::3]
+            torso_z = loop.state.R_torso[:, 2]
             ask, action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,
                                                        u.base_config.gait.com_height, u.step_range)
-        if arms is not None:
-            arms.update(loop, *v.arm_reflex, v.arm_reflex_deadzone_deg, v.arm_stiffness)
         if v.dcm_timing_scale or v.tilt_reflex_deg:
-            fresh = single and loop.sample.step_index != held_step
+            fresh = single and loop.state.plan.step_index != held_step
             action[i_tss] = latch_timing(float(action[i_tss]), ask if single or fresh else None, fresh)
             if single:
-                held_step = loop.sample.step_index
+                held_step = loop.state.plan.step_index
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))
@@ -569,7 +576,7 @@ def markdown(result: dict[str, Any], meta: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m eval.fall_factors", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.fall_factors", description=__doc__.splitlines()[0])
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), metavar="NAME",
                    help=f"variants to run (baseline always runs); valid: {', '.join(VARIANTS)}")
     p.add_argument("--episodes", type=int, default=24, help="seeds per variant")
@@ -591,7 +598,8 @@ def main(argv: list[str] | None = None) -> int:
     emit_json(result, args.json)
     if args.markdown is not None:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        meta = (f"`python -m eval.fall_factors --episodes {args.episodes} --seeds-from {args.seeds_from}`: "
+        meta = (f"`python -m studies.fall_factors --episodes {args.episodes} "
+                f"--seeds-from {args.seeds_from}`: "
                 f"{ENV_ID}, seeds {args.seeds_from}-{args.seeds_from + args.episodes - 1}.")
         args.markdown.write_text(markdown(result, meta))
     return 0

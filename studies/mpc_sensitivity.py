@@ -1,6 +1,7 @@
 """Sensitivity of the closed loop to the momentum-MPC weight groups (issue: each group must matter).
+Figure: the MPC weight-sensitivity table (docs/results.md) and ``LOOP_MPC``'s effort weight.
 
-    python -m eval.mpc_sensitivity --json out/mpc_sensitivity.json [--seconds 12] [--markdown OUT]
+    python -m studies.mpc_sensitivity --json out/mpc_sensitivity.json [--seconds 12] [--markdown OUT]
 
 The flat walk of the paper (0.15 m steps, 0.7/0.3 s) with each weight group (``cop, com, linmom,
 angmom, effort``) scaled by 0.1 and 10 from the loop's nominal weights, one group at a time, seed 0.
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toro_gym.command import Command
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.metrics import Recorder
 from toro_gym.scenarios import default_config
@@ -49,7 +51,7 @@ def run(seconds: float, seed: int = 0) -> dict:
     for name, group, scale in runs:
         loop = ClosedLoop(cfg, seed)
         if group is not None:
-            loop.mpc.mpc.set_weights(**{group: scale})
+            loop.command(Command(mpc_weights=tuple(scale if g == group else 1.0 for g in WEIGHT_GROUPS)))
         metrics, rec, _ = run_loop(loop, seconds)
         results[name] = sensitivity_metrics(metrics, rec)
         print(name, json.dumps(results[name]), flush=True)
@@ -72,7 +74,7 @@ def markdown(results: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.mpc_sensitivity", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m studies.mpc_sensitivity", description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=12.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, default=None)

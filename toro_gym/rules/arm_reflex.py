@@ -15,17 +15,20 @@ of ``stiffness`` about the standing pose. With the posture task's own stiffness 
 reference offset ``A . axis / k_pose``, which the arm reaches within 0.1-0.2 s (the shoulder's
 0.7 kg m^2 on 100 N m/rad), after which the torque is gone; a softer ``stiffness`` lets it last (the
 reference is then set from the measured arm angles, once per env step).
+
+The torso's orientation and rate, the joint axes and the arm angles are the loop's
+(:class:`toro_gym.command.LoopState`: the kinematics at the measured state), not the simulator's.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from toro_gym._validate import check_range
+from toro_gym.command import Command, LoopState
 
 ARM_REFLEX_JOINTS = ("left_shoulder_pitch", "right_shoulder_pitch", "left_shoulder_roll",
                      "right_shoulder_roll")
@@ -38,7 +41,7 @@ reference also stays in the joint's range). The shoulders' 80 N m limit binds fi
 @dataclass(frozen=True)
 class ArmReflexConfig:
     """The reflex at full gain, as ``WalkEnv(arm_reflex=True)``'s action ``arm`` = 1 uses it (the
-    ``arm_torque_dz3`` rule of ``eval.fall_factors``)."""
+    ``arm_torque_dz3`` rule of ``studies.fall_factors``)."""
 
     k_p: float = 400.0
     """Torque per radian of torso tilt, each arm, N m/rad."""
@@ -75,32 +78,40 @@ def arm_reflex_torques(torso_z: np.ndarray, omega: np.ndarray, axes: np.ndarray,
     return np.asarray(axes, dtype=float) @ a
 
 
-class ArmReflex:
-    """The arm reflex on one ``ClosedLoop``'s posture references (the module docstring)."""
+def arm_reflex_references(state: LoopState, k_p: float, k_d: float, deadzone_deg: float = 0.0,
+                          stiffness: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The arms' posture references (``ARM_REFLEX_JOINTS`` order, rad, within the joints' ranges)
+    that give the reflex torques, and those torques (N m), from the loop's torso orientation and
+    rate. ``stiffness`` (N m/rad): the arms' spring about the standing pose; None or the posture
+    task's ``k_pose``: the posture task's own, the reference ``q0 + A . axis / k_pose`` (exactly the
+    standing ``q0`` at zero gains); else the reference is set from the measured arm angles ``q`` so
+    that ``-k_pose (q - ref) = k_pose offset - stiffness (q - q0)``."""
+    names = state.joint_names
+    idx = np.array([names.index(n) for n in ARM_REFLEX_JOINTS])
+    q0 = np.array([state.posture_nominal[state.posture_joints.index(n)] for n in ARM_REFLEX_JOINTS])
+    lo, hi = state.joint_range[idx].T
+    k_pose = state.k_pose
+    tau = arm_reflex_torques(state.R_torso[:, 2], state.omega_torso, state.joint_axes[idx], k_p, k_d,
+                             deadzone_deg)
+    offset = np.clip(tau / k_pose, -ARM_MAX_OFFSET, ARM_MAX_OFFSET)
+    if stiffness is None or stiffness == k_pose:
+        ref = q0 + offset
+    else:
+        q = state.q_joints[idx]
+        ref = q + offset - stiffness / k_pose * (q - q0)
+    return np.clip(ref, lo, hi), tau
 
-    def __init__(self, loop: Any) -> None:
-        m = loop.model
-        self.joint_ids = np.array([m.joint(n).id for n in ARM_REFLEX_JOINTS])
-        joints = [loop.joint_names.index(n) for n in ARM_REFLEX_JOINTS]
-        self.q_idx = 7 + np.array(joints)  # in loop.q (in loop.v: 6 + joints)
-        self.ref_idx = np.array([list(loop.pose_idx).index(j) for j in joints])
-        self.q0 = loop.wbc.q_pose_ref[self.ref_idx].copy()
-        self.lo, self.hi = m.jnt_range[self.joint_ids].T
 
-    def update(self, loop: Any, k_p: float, k_d: float, deadzone_deg: float = 0.0,
-               stiffness: float | None = None) -> np.ndarray:
-        """Set the arms' posture references for the next env step from the true torso state; returns
-        the reflex torques, N m. ``stiffness`` (N m/rad): the arms' spring about the standing pose;
-        None or the WBC's ``k_pose``: the posture task's own, the reference ``q0 + A . axis / k_pose``
-        (exactly ``q0`` at zero gains)."""
-        d, k_pose = loop.data, loop.cfg.wbc.k_pose
-        tau = arm_reflex_torques(d.xmat[loop.torso_id][2::3], d.cvel[loop.torso_id][:3],
-                                 d.xaxis[self.joint_ids], k_p, k_d, deadzone_deg)
-        offset = np.clip(tau / k_pose, -ARM_MAX_OFFSET, ARM_MAX_OFFSET)
-        if stiffness is None or stiffness == k_pose:
-            ref = self.q0 + offset
-        else:  # -k_pose (q - ref) = k_pose offset - stiffness (q - q0)
-            q = loop.q[self.q_idx]
-            ref = q + offset - stiffness / k_pose * (q - self.q0)
-        loop.wbc.q_pose_ref[self.ref_idx] = np.clip(ref, self.lo, self.hi)
-        return tau
+def arm_reflex(state: LoopState, cmd: Command, gain: float,
+               config: ArmReflexConfig = ArmReflexConfig()) -> Command:
+    """``cmd`` with the arm reflex at ``gain`` g on the posture references: the torque
+    ``g (k_p theta + k_d omega_xy)`` beyond the dead zone, the arms' spring going from the posture
+    task's ``k_pose`` at g = 0 (``cmd`` unchanged: the standing references) to
+    ``config.stiffness`` at |g| = 1 (clamped at 0 beyond). A negative gain is the opposite reflex."""
+    if gain == 0.0:
+        return cmd
+    k_pose = state.k_pose
+    stiffness = max(0.0, k_pose - abs(gain) * (k_pose - config.stiffness))
+    ref, _ = arm_reflex_references(state, gain * config.k_p, gain * config.k_d, config.deadzone_deg,
+                                   stiffness)
+    return replace(cmd, posture=(*cmd.posture, *zip(ARM_REFLEX_JOINTS, ref.tolist())))

@@ -1,0 +1,254 @@
+"""The closed loop's typed boundary: :class:`Command` is everything the outside sets on it, and
+:class:`LoopState` everything it reads from it.
+
+The env, the rules (:mod:`toro_gym.rules`), the metrics and the evaluation scripts talk to
+:class:`toro_gym.sim.ClosedLoop` through these two types only:
+
+    cmd = Command(t_ss=0.75, step_offset=(0.02, 0.0), mpc_weights=(1, 10, 1, 1, 1))
+    loop.command(cmd)      # the only writer into the planner, the MPC weights and the posture task
+    loop.tick()
+    s = loop.state         # what the controller measured, estimated and commanded at that tick
+    s.dcm - s.plan.dcm     # the DCM error, with the controller's b
+
+A default ``Command()`` is the unmodified controller: the gait's own timing, no foothold offset,
+the MPC's own weights, the standing posture.
+
+``LoopState`` holds no ground truth: the base state, CoM, DCM, momentum and the torso's orientation
+are the controller's estimates from its sensors (through ``SimConfig.base_estimator``); the sole
+wrenches are the ankle F/T sensors'. What the simulator knows and the robot does not (the true pose,
+the terrain) stays on the simulator's side, for the metrics, the reward and the termination check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from toro_gym._validate import check_range
+from toro_gym.constants import CONTACT_FZ, TORQUE_JOINTS
+from toro_gym.control.mpc import WEIGHT_GROUPS
+from toro_gym.planning.footsteps import SS
+
+MAX_PHASE_TIME = 10.0
+"""Largest single- or double-support time a command may set, s."""
+MAX_STEP_OFFSET = 0.5
+"""Largest foothold offset a command may set per axis, m."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the outside sets on the closed loop, applied by ``ClosedLoop.command`` (all at once).
+
+    Timing and footholds are rounded (1 ms, 1 mm) and replan the walking reference only when the
+    rounded values change (``WalkingReference.replan``: every phase that starts after now; the
+    footholds of the steps that have not landed). The MPC weights apply from its next solve; the
+    posture references at the next tick.
+    """
+
+    t_ss: float | None = None
+    """Single-support time of the phases that start after now, s; None: the gait's."""
+    t_ds: float | None = None
+    """Double-support time of the phases that start after now, s; None: the gait's."""
+    step_offset: tuple[float, float] = (0.0, 0.0)
+    """(forward, left) offset of the footholds of the steps that have not landed, in each step's
+    heading frame, from the nominal plan, m."""
+    retime_swing: bool = False
+    """``t_ss`` also re-times the swing in the air (``WalkingReference.replan(retime_current=True)``)."""
+    mpc_weights: tuple[float, ...] = (1.0,) * len(WEIGHT_GROUPS)
+    """Multipliers of the MPC weight groups, in ``WEIGHT_GROUPS`` order (1 = the config's weight)."""
+    posture: tuple[tuple[str, float], ...] = ()
+    """(joint name, reference, rad) pairs of the posture task; every posture joint not named keeps its
+    standing reference."""
+
+    def __post_init__(self) -> None:
+        o = "Command"
+        for name in ("t_ss", "t_ds"):
+            value = getattr(self, name)
+            if value is not None:
+                check_range(o, name, value, 0.0, MAX_PHASE_TIME, "s", lo_open=True)
+        if len(self.step_offset) != 2:
+            raise ValueError(f"{o}.step_offset = {self.step_offset!r}: must be (forward, left), 2 numbers")
+        for i, value in enumerate(self.step_offset):
+            check_range(o, f"step_offset[{i}]", value, -MAX_STEP_OFFSET, MAX_STEP_OFFSET, "m")
+        if len(self.mpc_weights) != len(WEIGHT_GROUPS):
+            raise ValueError(f"{o}.mpc_weights = {self.mpc_weights!r}: must have one multiplier per weight "
+                             f"group {WEIGHT_GROUPS}")
+        for group, value in zip(WEIGHT_GROUPS, self.mpc_weights):
+            check_range(o, f"mpc_weights[{group!r}]", value, 0.0, 1e6, lo_open=group == "effort")
+        for pair in self.posture:
+            if len(pair) != 2 or not isinstance(pair[0], str):
+                raise ValueError(f"{o}.posture: {pair!r} must be a (joint name, reference) pair")
+            check_range(o, f"posture[{pair[0]!r}]", pair[1], -math.pi, math.pi, "rad")
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (it follows ``a``'s updates)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class LoopState:
+    """What the closed loop measured, estimated and commanded at its last tick.
+
+    Built by ``ClosedLoop.reset``; the arrays are read-only views of the stages' own buffers, valid
+    until the next tick (copy one to keep it); the derived quantities are computed at most once per
+    tick, when first read. Frames: world unless named; feet indexed ``LEFT = 0``, ``RIGHT = 1``.
+
+    Static (the robot and the episode):
+        ``joint_names`` (the joint vector's order), ``joint_range`` (nj, 2) rad, ``torque_idx`` (the
+        ``TORQUE_JOINTS``' indices into the joint vector), ``b`` (the DCM time constant
+        ``sqrt(Delta z / g)`` of the controller, s), ``mass`` (the controller's model, kg),
+        ``k_pose`` (the posture task's stiffness, N m/rad), ``posture_joints``, ``posture_nominal``
+        (their standing references, rad), ``plan_duration`` s, ``walk_window`` (the nominal plan's
+        first lift-off and the start of its final double support, s).
+
+    Per tick:
+        ``t``, ``tick``; ``q``, ``v`` (the measured state: base estimate and encoders, pinocchio's
+        layout); ``com_pos``, ``com_vel``, ``momentum`` (6: linear, angular about the CoM)
+        and ``dcm = com_pos + b com_vel`` (eq. (1)); ``wrench`` (2, 6) the sole wrenches from the
+        ankle F/T, ``contact_measured`` (F/T normal force above ``CONTACT_FZ``); ``q_joints``;
+        ``feet_pos``, ``feet_R``, ``feet_twist`` (the soles, from the kinematics); ``R_waist``;
+        ``R_torso``, ``omega_torso`` (the torso's orientation and angular velocity), ``gyro`` (the
+        torso IMU's latest reading, torso frame); ``joint_axes`` (nj, 3); ``plan`` (the planner's
+        ``ReferenceSample``: its CoM, DCM, VRP, feet, ``contact`` and ``contact_weight``, ``phase``),
+        ``single_support``; ``com_ref`` (3, 3) the CoM position, velocity and acceleration the WBC
+        tracked (the MPC's, else the plan's), ``f_grf_d`` (2, 6) the MPC's wrenches (zeros without
+        it); the WBC's ``tau`` (joint order), ``f_grf``, ``qp_nonoptimal``, ``clipped``;
+        ``controller_us``, ``qp_us``.
+    """
+
+    def __init__(self, loop) -> None:
+        dyn, wbc, sample = loop.dyn, loop.wbc, loop.sample
+        self._loop = loop
+        self._dyn = dyn
+        self._wbc_out = wbc.out
+        self._qp = wbc.qp
+        self._reference = loop.reference
+        self._tick_cached = -1
+        self._tick_R = -1
+        m = loop.model
+        self.joint_names: tuple[str, ...] = tuple(loop.joint_names)
+        self.joint_range = _readonly(np.array([m.jnt_range[m.joint(n).id] for n in self.joint_names]))
+        self.torque_idx = _readonly(np.array([self.joint_names.index(n) for n in TORQUE_JOINTS]))
+        self.b = float(wbc.b)
+        self.mass = float(dyn.mass)
+        self.k_pose = float(wbc.cfg.k_pose)
+        self.posture_joints: tuple[str, ...] = tuple(self.joint_names[i] for i in loop.pose_idx)
+        self.posture_nominal = _readonly(loop.pose_nominal)
+        self.plan_duration = float(loop.reference.duration)
+        sched = loop.reference.schedule
+        self.walk_window = (sched.starts[1], sched.starts[-1]) if sched.n_phases > 1 else (0.0, 0.0)
+        self.com_pos = _readonly(dyn.x_c)
+        self.com_vel = _readonly(dyn.xd_c)
+        self.momentum = _readonly(dyn.h_g)
+        self.wrench = _readonly(loop.ft_wrench)
+        self.q = _readonly(loop.q)
+        self.v = _readonly(loop.v)
+        self.q_joints = _readonly(loop.q[7:])
+        self.feet_pos = _readonly(dyn.p_feet)
+        self.feet_R = _readonly(dyn.R_feet)
+        self.feet_twist = _readonly(dyn.nu_feet)
+        self.R_waist = _readonly(dyn.R_c)
+        self.gyro = _readonly(loop.data.sensordata[loop.gyro_adr : loop.gyro_adr + 3])
+        self.plan = sample
+        mpc = loop.mpc
+        self.com_ref = _readonly(mpc.com_ref if mpc is not None else loop.plan_com_ref)
+        self.f_grf_d = _readonly(mpc.f_grf_d if mpc is not None else np.zeros((2, 6)))
+        self.tau = _readonly(wbc.out.tau)
+        self.f_grf = _readonly(wbc.out.f_grf)
+        self._dcm = np.zeros(3)
+        self._contact = np.zeros(2, dtype=bool)
+        self._R_torso = np.eye(3)
+        self._omega_torso = np.zeros(3)
+        self._axes = np.zeros((len(self.joint_names), 3))
+        self._torso_joint = loop.pin_model.getJointId("torso_yaw")
+        self._axis_cols = 6 + np.arange(len(self.joint_names))
+
+    @property
+    def t(self) -> float:
+        """Simulated time, s (after the last tick's step)."""
+        return self._loop.t
+
+    @property
+    def tick(self) -> int:
+        """Ticks run since reset."""
+        return self._loop.tick_count
+
+    @property
+    def qp_nonoptimal(self) -> bool:
+        return self._wbc_out.qp_nonoptimal
+
+    @property
+    def qp_us(self) -> float:
+        """Wall time of the last tick's contact-QP solve, µs."""
+        return self._qp.solve_time_us
+
+    @property
+    def clipped(self) -> int:
+        """Joints whose torque hit its limit at the last tick."""
+        return self._wbc_out.clipped
+
+    @property
+    def controller_us(self) -> float:
+        """Wall time of the last tick's controller (everything but ``mj_step``), µs."""
+        return self._loop.last_controller_us
+
+    @property
+    def single_support(self) -> bool:
+        """The plan is in single support."""
+        return bool(self._reference.schedule.kinds[self.plan.phase_index] == SS)
+
+    def _refresh(self) -> None:
+        if self._tick_cached != self._loop.tick_count:
+            dyn = self._dyn
+            np.multiply(dyn.xd_c, self.b, out=self._dcm)
+            self._dcm += dyn.x_c
+            np.greater(self.wrench[:, 2], CONTACT_FZ, out=self._contact)
+            self._tick_cached = self._loop.tick_count
+
+    @property
+    def dcm(self) -> np.ndarray:
+        """``xi = x_c + b xdot_c`` (paper eq. (1)), m."""
+        self._refresh()
+        return _readonly(self._dcm)
+
+    @property
+    def contact_measured(self) -> np.ndarray:
+        """(2,) bool: the sole's F/T normal force is above ``CONTACT_FZ``."""
+        self._refresh()
+        return _readonly(self._contact)
+
+    def _refresh_kinematics(self) -> None:
+        if self._tick_R != self._loop.tick_count:
+            data = self._dyn.data
+            oMi = data.oMi[self._torso_joint]
+            self._R_torso[:] = oMi.rotation
+            np.dot(self._R_torso, data.v[self._torso_joint].angular, out=self._omega_torso)
+            self._axes[:] = data.J[3:6, self._axis_cols].T
+            self._tick_R = self._loop.tick_count
+
+    @property
+    def R_torso(self) -> np.ndarray:
+        """(3, 3) the torso's orientation (the kinematics at the measured state)."""
+        self._refresh_kinematics()
+        return _readonly(self._R_torso)
+
+    @property
+    def omega_torso(self) -> np.ndarray:
+        """(3,) the torso's angular velocity, rad/s."""
+        self._refresh_kinematics()
+        return _readonly(self._omega_torso)
+
+    @property
+    def joint_axes(self) -> np.ndarray:
+        """(nj, 3) every joint's axis (the kinematics at the measured state), unit vectors."""
+        self._refresh_kinematics()
+        return _readonly(self._axes)
+
+    @property
+    def torso_tilt_rad(self) -> float:
+        """Angle between the torso's z axis and the world's, rad."""
+        return math.acos(min(1.0, max(-1.0, float(self.R_torso[2, 2]))))

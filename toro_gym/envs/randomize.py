@@ -1,0 +1,141 @@
+"""Domain randomization of ``WalkEnv``: the challenge drawn at every reset (MuJoCo Playground's
+``randomize.py``): pushes, terrain parameters, model mismatch and sensor noise.
+
+Everything is drawn from the env's ``np_random`` in a fixed order (pushes, terrain, then after the
+loop is built the link masses and friction), so a seed gives the same episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from toro_gym._validate import check_range
+from toro_gym.sim import Push, SimConfig
+
+NOISE_PROFILE: dict[str, float] = dict(
+    base_noise_pos=0.002, base_noise_vel=0.02, base_noise_angvel=0.02,
+    joint_noise_pos=0.0005, joint_noise_vel=0.02, ft_noise_force=5.0, ft_noise_torque=0.5,
+)
+"""Sensor-noise standard deviations (SimConfig fields, SI) at ``ChallengeConfig.sensor_noise = 1``."""
+
+TERRAIN_RANDOMIZED: tuple[str, ...] = (
+    "rough_amplitude", "gravel_amplitude", "grass_amplitude", "mattress_stiffness", "mattress_damping"
+)
+"""``TerrainConfig`` fields scaled by ``ChallengeConfig.terrain_scale`` (each by its own factor)."""
+
+@dataclass(frozen=True)
+class ChallengeConfig:
+    """Randomization drawn at every reset from the env's ``np_random`` (all off at zero).
+
+    Pushes: horizontal forces on the torso of magnitude ``U[0.5, 1] * push_force`` in a uniformly
+    random direction, lasting ``push_duration``; the first at ``push_start + U[0, 1] push_interval``,
+    then every ``U[0.5, 1.5] * push_interval``. Terrain: each ``TERRAIN_RANDOMIZED`` field of the
+    terrain's ``TerrainConfig`` is multiplied by ``U[1 - terrain_scale, 1 + terrain_scale]``. Model
+    mismatch (the MuJoCo model only: the controller's pinocchio model keeps the nominal values):
+    every robot link's mass and inertia by ``U[1 - mass_scale, 1 + mass_scale]`` (independently),
+    every geom's sliding friction by one factor ``U[1 - friction_scale, 1 + friction_scale]``.
+    Sensor noise: the ``SimConfig`` noise fields set to ``sensor_noise * NOISE_PROFILE``.
+    """
+
+    push_force: float = 0.0
+    """Largest push magnitude, N; 0 = no pushes."""
+    push_duration: float = 0.2
+    """s."""
+    push_interval: float = 3.0
+    """Mean time between pushes, s."""
+    push_start: float = 1.0
+    """No push before this time, s."""
+    terrain_scale: float = 0.0
+    """Relative range of the terrain-parameter randomization."""
+    mass_scale: float = 0.0
+    """Relative range of the link-mass error."""
+    friction_scale: float = 0.0
+    """Relative range of the friction error."""
+    sensor_noise: float = 0.0
+    """Multiple of ``NOISE_PROFILE``."""
+
+    def __post_init__(self) -> None:
+        o = "ChallengeConfig"
+        check_range(o, "push_force", self.push_force, 0.0, 2000.0, "N")
+        check_range(o, "push_duration", self.push_duration, 0.0, 2.0, "s", lo_open=True)
+        check_range(o, "push_interval", self.push_interval, 0.1, 100.0, "s")
+        check_range(o, "push_start", self.push_start, 0.0, 100.0, "s")
+        check_range(o, "terrain_scale", self.terrain_scale, 0.0, 0.9)
+        check_range(o, "mass_scale", self.mass_scale, 0.0, 0.5)
+        check_range(o, "friction_scale", self.friction_scale, 0.0, 0.9)
+        check_range(o, "sensor_noise", self.sensor_noise, 0.0, 10.0)
+
+    @classmethod
+    def default(cls) -> ChallengeConfig:
+        """The calibrated challenge of ``WalkMixed-v0`` (zero-action fall rate in docs/env.md)."""
+        return cls(
+            push_force=80.0, push_duration=0.2, push_interval=4.0, push_start=1.0,
+            terrain_scale=0.1, mass_scale=0.05, friction_scale=0.1, sensor_noise=0.2,
+        )
+
+    @classmethod
+    def resolve(cls, value: bool | dict | ChallengeConfig | None) -> ChallengeConfig:
+        """``True`` = :meth:`default`, ``False``/``None`` = all off, a dict overrides fields of
+        :meth:`default` (unknown keys raise ``ValueError`` naming the valid ones)."""
+        if isinstance(value, cls):
+            return value
+        if value is None or value is False:
+            return cls()
+        if value is True:
+            return cls.default()
+        if isinstance(value, dict):
+            names = [f.name for f in dataclasses.fields(cls)]
+            bad = sorted(set(value) - set(names))
+            if bad:
+                raise ValueError(f"WalkEnv.challenge: unknown option(s) {bad}; valid: {names}")
+            return dataclasses.replace(cls.default(), **value)
+        raise ValueError(
+            f"WalkEnv.challenge = {value!r}: must be a bool, a dict of ChallengeConfig fields or one"
+        )
+
+
+def episode_config(base: SimConfig, challenge: ChallengeConfig, rng: np.random.Generator,
+                   episode_seconds: float) -> SimConfig:
+    """``base`` (the terrain's default experiment) with this episode's pushes, terrain parameters and
+    sensor noise drawn from ``rng``."""
+    ch = challenge
+    changes: dict[str, Any] = {}
+    if ch.push_force > 0:
+        pushes = []
+        t = ch.push_start + rng.uniform(0.0, 1.0) * ch.push_interval
+        while t < episode_seconds:
+            mag = ch.push_force * rng.uniform(0.5, 1.0)
+            ang = rng.uniform(0.0, 2.0 * math.pi)
+            pushes.append(Push(float(t), (mag * math.cos(ang), mag * math.sin(ang)), ch.push_duration))
+            t += ch.push_interval * rng.uniform(0.5, 1.5)
+        changes["pushes"] = tuple(pushes)
+    if ch.terrain_scale > 0:
+        tc = base.terrain
+        s = ch.terrain_scale
+        scaled = {n: getattr(tc, n) * rng.uniform(1.0 - s, 1.0 + s) for n in TERRAIN_RANDOMIZED}
+        changes["terrain"] = dataclasses.replace(tc, **scaled)
+    if ch.sensor_noise > 0:
+        changes.update({n: ch.sensor_noise * s for n, s in NOISE_PROFILE.items()})
+    return dataclasses.replace(base, **changes) if changes else base
+
+
+def apply_model_mismatch(model: mujoco.MjModel, data: mujoco.MjData, robot_root: int,
+                         challenge: ChallengeConfig, rng: np.random.Generator) -> None:
+    """Scale the simulated robot's link masses and inertias (every body under ``robot_root``) and the
+    geoms' sliding friction, drawn from ``rng``; the controller keeps its nominal model."""
+    ch, m = challenge, model
+    if ch.mass_scale > 0:
+        robot = np.flatnonzero(m.body_rootid == robot_root)
+        s = rng.uniform(1.0 - ch.mass_scale, 1.0 + ch.mass_scale, robot.size)
+        m.body_mass[robot] *= s
+        m.body_inertia[robot] *= s[:, None]
+    if ch.friction_scale > 0:
+        m.geom_friction[:, 0] *= rng.uniform(1.0 - ch.friction_scale, 1.0 + ch.friction_scale)
+    if ch.mass_scale > 0 or ch.friction_scale > 0:
+        mujoco.mj_forward(m, data)
