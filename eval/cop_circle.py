@@ -184,6 +184,10 @@ class _CircleReference:
         omega = 2 * np.pi / spec.period_s
         self.kappa = 1.0 / (1.0 + omega**2 * com_height / spec.gravity)
 
+    def __getattr__(self, name: str):
+        """Everything else (the schedule, the duration, the feet) is the standing reference's."""
+        return getattr(self.base, name)
+
     def _circle(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """VRP, CoM and CoM velocity (horizontal, (n, 2)) at ``times``."""
         r = self.spec.reference(times)

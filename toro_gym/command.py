@@ -90,6 +90,16 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
+def _live(owner: str, attr: str, doc: str) -> property:
+    """A read-only property forwarding ``self.<owner>.<attr>`` (a value the stages overwrite each tick)."""
+    return property(lambda self: getattr(getattr(self, owner), attr), doc=doc)
+
+
+def _derived(name: str, doc: str) -> property:
+    """A read-only view of the derived array ``self.<name>``, computed at most once per tick."""
+    return property(lambda self: _readonly(getattr(self._refresh(), name)), doc=doc)
+
+
 class LoopState:
     """What the closed loop measured, estimated and commanded at its last tick.
 
@@ -128,7 +138,6 @@ class LoopState:
         self._qp = wbc.qp
         self._reference = loop.reference
         self._tick_cached = -1
-        self._tick_R = -1
         m = loop.model
         self.joint_names: tuple[str, ...] = tuple(loop.joint_names)
         self.joint_range = _readonly(np.array([m.jnt_range[m.joint(n).id] for n in self.joint_names]))
@@ -167,86 +176,38 @@ class LoopState:
         self._torso_joint = loop.pin_model.getJointId("torso_yaw")
         self._axis_cols = 6 + np.arange(len(self.joint_names))
 
-    @property
-    def t(self) -> float:
-        """Simulated time, s (after the last tick's step)."""
-        return self._loop.t
-
-    @property
-    def tick(self) -> int:
-        """Ticks run since reset."""
-        return self._loop.tick_count
-
-    @property
-    def qp_nonoptimal(self) -> bool:
-        return self._wbc_out.qp_nonoptimal
-
-    @property
-    def qp_us(self) -> float:
-        """Wall time of the last tick's contact-QP solve, µs."""
-        return self._qp.solve_time_us
-
-    @property
-    def clipped(self) -> int:
-        """Joints whose torque hit its limit at the last tick."""
-        return self._wbc_out.clipped
-
-    @property
-    def controller_us(self) -> float:
-        """Wall time of the last tick's controller (everything but ``mj_step``), µs."""
-        return self._loop.last_controller_us
+    t = _live("_loop", "t", "Simulated time, s (after the last tick's step).")
+    tick = _live("_loop", "tick_count", "Ticks run since reset.")
+    qp_nonoptimal = _live("_wbc_out", "qp_nonoptimal", "The last tick's contact QP was not solved optimally.")
+    qp_us = _live("_qp", "solve_time_us", "Wall time of the last tick's contact-QP solve, µs.")
+    clipped = _live("_wbc_out", "clipped", "Joints whose torque hit its limit at the last tick.")
+    controller_us = _live("_loop", "last_controller_us",
+                          "Wall time of the last tick's controller (everything but ``mj_step``), µs.")
 
     @property
     def single_support(self) -> bool:
         """The plan is in single support."""
         return bool(self._reference.schedule.kinds[self.plan.phase_index] == SS)
 
-    def _refresh(self) -> None:
+    def _refresh(self) -> LoopState:
+        """Compute the derived quantities, once per tick."""
         if self._tick_cached != self._loop.tick_count:
             dyn = self._dyn
             np.multiply(dyn.xd_c, self.b, out=self._dcm)
             self._dcm += dyn.x_c
             np.greater(self.wrench[:, 2], CONTACT_FZ, out=self._contact)
-            self._tick_cached = self._loop.tick_count
-
-    @property
-    def dcm(self) -> np.ndarray:
-        """``xi = x_c + b xdot_c`` (paper eq. (1)), m."""
-        self._refresh()
-        return _readonly(self._dcm)
-
-    @property
-    def contact_measured(self) -> np.ndarray:
-        """(2,) bool: the sole's F/T normal force is above ``CONTACT_FZ``."""
-        self._refresh()
-        return _readonly(self._contact)
-
-    def _refresh_kinematics(self) -> None:
-        if self._tick_R != self._loop.tick_count:
-            data = self._dyn.data
-            oMi = data.oMi[self._torso_joint]
-            self._R_torso[:] = oMi.rotation
+            data = dyn.data
+            self._R_torso[:] = data.oMi[self._torso_joint].rotation
             np.dot(self._R_torso, data.v[self._torso_joint].angular, out=self._omega_torso)
             self._axes[:] = data.J[3:6, self._axis_cols].T
-            self._tick_R = self._loop.tick_count
+            self._tick_cached = self._loop.tick_count
+        return self
 
-    @property
-    def R_torso(self) -> np.ndarray:
-        """(3, 3) the torso's orientation (the kinematics at the measured state)."""
-        self._refresh_kinematics()
-        return _readonly(self._R_torso)
-
-    @property
-    def omega_torso(self) -> np.ndarray:
-        """(3,) the torso's angular velocity, rad/s."""
-        self._refresh_kinematics()
-        return _readonly(self._omega_torso)
-
-    @property
-    def joint_axes(self) -> np.ndarray:
-        """(nj, 3) every joint's axis (the kinematics at the measured state), unit vectors."""
-        self._refresh_kinematics()
-        return _readonly(self._axes)
+    dcm = _derived("_dcm", "``xi = x_c + b xdot_c`` (paper eq. (1)), m.")
+    contact_measured = _derived("_contact", "(2,) bool: the sole's F/T normal force is above ``CONTACT_FZ``.")
+    R_torso = _derived("_R_torso", "(3, 3) the torso's orientation (the kinematics at the measured state).")
+    omega_torso = _derived("_omega_torso", "(3,) the torso's angular velocity, rad/s.")
+    joint_axes = _derived("_axes", "(nj, 3) every joint's axis (the kinematics at the measured state).")
 
     @property
     def torso_tilt_rad(self) -> float:
