@@ -24,10 +24,9 @@ import numpy as np
 import toro_gym
 from eval._io import emit_json
 from toro_gym.envs.vector import EnvFactory, available_cores
+from toro_gym.scenarios import ON_FEATURE_S
 
 ENV_ID = "toro_gym/WalkFlat-v0"
-FRAME_SECONDS = {"mattress": 26.0}
-"""When the frame of a terrain is taken, s (the mattress experiment reaches its mattress after ~21 s)."""
 
 
 def _run(env: gym.Env, seconds: float, seed: int = 0) -> dict[str, float]:
@@ -147,14 +146,14 @@ def fall_rate_figures(
 def render_frames(
     out_dir: Path, seconds: float = 10.0, terrains: tuple[str, ...] | None = None
 ) -> list[Path]:
-    """One offscreen frame per terrain after ``seconds`` (``FRAME_SECONDS`` where given) of zero-action
+    """One offscreen frame per terrain after ``seconds`` (``ON_FEATURE_S`` where given) of zero-action
     walking (``MUJOCO_GL=egl``): ``out_dir/env_<terrain>.png``."""
     import imageio.v2 as imageio
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for t in terrains or toro_gym.WALK_TERRAINS:
-        s = FRAME_SECONDS.get(t, seconds)
+        s = ON_FEATURE_S.get(t, seconds)
         env = gym.make("toro_gym/Walk-v0", terrain=t, episode_seconds=s + 2.0, render_mode="rgb_array")
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, np.float32)

@@ -8,9 +8,10 @@ policy against it, with reports.
    seed 0): the rollout metrics (``<terrain>.json``), a rendered frame (``<terrain>.png``,
    offscreen with ``MUJOCO_GL=egl``), the tracking plot (``<terrain>_tracking.png``) and a summary
    table (``report.md``).
+   The mattress runs long enough to step onto its mattress (``toro_gym.scenarios.ON_FEATURE_S``).
 2. ``eval.compare`` of the shipped policy against the baseline on ``--episodes`` held-out seeds
    (from ``HELD_OUT_SEEDS``) of 10 s per terrain (``compare/report.md``, plots, a video of the policy on the
-   mixed course, ``compare/compare.json``).
+   mixed course, ``compare/compare.json``); the mattress in ``compare_mattress/``, 30 s episodes.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 from eval._io import single_threaded_blas
 from eval.figures import plot_tracking
 from toro_gym import ASSETS_DIR
-from toro_gym.scenarios import default_config
+from toro_gym.scenarios import ON_FEATURE_S, default_config
 from toro_gym.sim import run_closed_loop
 from toro_gym.terrain import TERRAINS
 
@@ -90,9 +91,11 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     for terrain in args.terrains:
-        cfg = default_config(terrain, args.seconds)
-        grab = FrameGrabber(at_s=0.6 * args.seconds)
-        metrics, rec, _ = run_closed_loop(cfg, args.seconds, seed=0, frame_callback=grab)
+        # long enough to reach the terrain's feature (the mattress is 1 m ahead: 21 s at 0.05 m/s)
+        seconds = max(args.seconds, ON_FEATURE_S.get(terrain, 0.0) + 4.0)
+        cfg = default_config(terrain, seconds)
+        grab = FrameGrabber(at_s=ON_FEATURE_S.get(terrain, 0.6 * seconds))
+        metrics, rec, _ = run_closed_loop(cfg, seconds, seed=0, frame_callback=grab)
         result = {"terrain": terrain, "seed": 0, "policy": "baseline", **metrics}
         (args.out / f"{terrain}.json").write_text(json.dumps(result, indent=2) + "\n")
         if grab.frame is not None:
@@ -102,25 +105,34 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{terrain:9s} fell={metrics['fell']} distance={metrics['distance_m']:.2f} m "
               f"dcm_err={fmt(metrics['dcm_err_mean_mm'])} mm rtf={metrics['rtf']:.2f}")
     lines = [
-        f"# toro_gym demo: the baseline controller, {args.seconds:g} s per terrain, seed 0",
+        f"# toro_gym demo: the baseline controller, {args.seconds:g} s per terrain (the mattress: "
+        f"{max(args.seconds, ON_FEATURE_S['mattress'] + 4.0):g} s, to cross onto it), seed 0",
         "",
-        "| terrain | " + " | ".join(c[1] for c in COLUMNS) + " |",
-        "|---" * (len(COLUMNS) + 1) + "|",
+        "| terrain | seconds | " + " | ".join(c[1] for c in COLUMNS) + " |",
+        "|---" * (len(COLUMNS) + 2) + "|",
     ]
     for r in rows:
-        lines.append(f"| {r['terrain']} | " + " | ".join(fmt(r[c[0]]) for c in COLUMNS) + " |")
+        cells = " | ".join(fmt(r[c[0]]) for c in COLUMNS)
+        lines.append(f"| {r['terrain']} | {r['sim_seconds']:.0f} | {cells} |")
     lines += ["", "Frames: `<terrain>.png`; tracking plots: `<terrain>_tracking.png`."]
     (args.out / "report.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out / 'report.md'}")
     if not args.no_policy:
         from eval import compare
 
-        cmp_dir = args.out / "compare"
-        compare.main([
-            "--policy", str(args.policy), "--episodes", str(args.episodes),
-            "--seeds-from", str(HELD_OUT_SEEDS), "--seconds", "10", "--terrains", *args.terrains,
-            "--json", str(cmp_dir / "compare.json"), "--report", str(cmp_dir),
-        ])
+        groups = {  # 10 s episodes; the mattress's long enough to be on it, in a report of its own
+            "compare": ([t for t in args.terrains if t not in ON_FEATURE_S], 10.0),
+            **{f"compare_{t}": ([t], ON_FEATURE_S[t] + 4.0) for t in args.terrains if t in ON_FEATURE_S},
+        }
+        for name, (terrains, seconds) in groups.items():
+            if terrains:
+                cmp_dir = args.out / name
+                compare.main([
+                    "--policy", str(args.policy), "--episodes", str(args.episodes),
+                    "--seeds-from", str(HELD_OUT_SEEDS), "--seconds", f"{seconds:g}",
+                    "--terrains", *terrains,
+                    "--json", str(cmp_dir / "compare.json"), "--report", str(cmp_dir),
+                ])
     return 0
 
 

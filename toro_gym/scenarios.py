@@ -44,6 +44,11 @@ GAITS: dict[str, dict[str, float]] = {
                   swing_horizontal_start=0.25),
 }
 
+ON_FEATURE_S: dict[str, float] = {"mattress": 26.0}
+"""When a terrain's experiment has the robot on its feature, s, for the terrains where that is not from
+the start: the mattress experiment (0.10 m steps every 2 s) steps onto its mattress, 1 m ahead, after
+about 21 s, and is on it at 26 s."""
+
 
 def steps_to_fill(seconds: float, t_ss: float, t_ds: float, gait: GaitConfig | None = None) -> int:
     """Number of steps whose plan (initial and final double support included) fits ``seconds``."""
