@@ -129,7 +129,7 @@ def fall_rate_figures(
     (``WalkMixed-v0`` for mixed: its default challenge; ``WalkMattress-v0``: 40 s episodes)."""
     import multiprocessing as mp
 
-    ids = {t: f"toro_gym/Walk{t.capitalize()}-v0" for t in toro_gym.WALK_TERRAINS}
+    ids = {t: toro_gym.env_id(t) for t in toro_gym.WALK_TERRAINS}
     tasks = [(ids[t], dict(challenge=challenge), seed) for t in ids for seed in range(episodes)]
     with mp.get_context("forkserver").Pool(workers or os.cpu_count()) as pool:
         results = pool.map(_zero_action_episode, tasks, chunksize=1)

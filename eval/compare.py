@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from eval._io import map_episodes, single_threaded_blas
-from toro_gym import WALK_POLICY_DT, WALK_TERRAINS
+from toro_gym import WALK_POLICY_DT, WALK_TERRAINS, env_id
 from toro_gym.constants import GRAVITY, TOTAL_MASS
 
 KINDS = ("baseline", "policy")
@@ -45,11 +45,6 @@ Z95 = 1.959963984540054
 MATCH_TOLERANCE_M = 0.15
 """How far beyond the other controller's end a fall still counts as on the common stretch (one
 step of the mixed course), m; see :func:`distance_matched`."""
-
-
-def env_id(terrain: str) -> str:
-    """The registered id of a terrain (its default challenge settings included)."""
-    return f"toro_gym/Walk{terrain.capitalize()}-v0"
 
 
 def wilson_interval(k: int, n: int, z: float = Z95) -> list[float]:

@@ -28,15 +28,22 @@ WALK_MAX_EPISODE_STEPS = round(WALK_EPISODE_SECONDS / WALK_POLICY_DT)
 WALK_TERRAINS = ("flat", "rough", "gravel", "grass", "mattress", "mixed")
 """The ``terrain`` values of ``toro_gym/Walk-v0`` (``toro_gym.terrain.TERRAINS``)."""
 
+
+
+def env_id(terrain: str) -> str:
+    """The registered id of a terrain's env: ``"mixed"`` -> ``"toro_gym/WalkMixed-v0"``."""
+    return f"toro_gym/Walk{terrain.capitalize()}-v0"
+
+
 ENV_IDS: dict[str, dict] = {
     "toro_gym/Walk-v0": {},
-    **{f"toro_gym/Walk{t.capitalize()}-v0": {"terrain": t} for t in WALK_TERRAINS},
+    **{env_id(t): {"terrain": t} for t in WALK_TERRAINS},
 }
 """Every registered id and its kwargs; ``WalkMixed-v0`` also turns the challenge on, and
 ``WalkMattress-v0`` lasts 40 s: at the mattress experiment's 0.05 m/s the robot reaches the
 mattress (1 m ahead) after about 21 s."""
-ENV_IDS["toro_gym/WalkMixed-v0"] = {"terrain": "mixed", "challenge": True}
-ENV_IDS["toro_gym/WalkMattress-v0"] = {"terrain": "mattress", "episode_seconds": 40.0}
+ENV_IDS[env_id("mixed")] = {"terrain": "mixed", "challenge": True}
+ENV_IDS[env_id("mattress")] = {"terrain": "mattress", "episode_seconds": 40.0}
 
 
 def _register_envs() -> None:
@@ -80,4 +87,4 @@ if "gymnasium" in sys.modules:
 elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
     sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())
 
-__all__ = ["ASSETS_DIR", "ENV_IDS", "ROBOT_XML", "WALK_TERRAINS"]
+__all__ = ["ASSETS_DIR", "ENV_IDS", "ROBOT_XML", "WALK_TERRAINS", "env_id"]

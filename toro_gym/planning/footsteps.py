@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from toro_gym._validate import check_choice, check_range
-from toro_gym.constants import FEET, LEFT, RIGHT
+from toro_gym.constants import COM_HEIGHT, FEET, LEFT, RIGHT
 
 DS, SS = 0, 1
 """Phase kinds."""
@@ -71,7 +71,7 @@ class GaitConfig:
     """rad, heading change per (non-closing) step."""
     step_height: float = 0.05
     """m, swing apex above the higher of lift-off and touchdown (the mattress experiment: 0.15)."""
-    com_height: float = 0.9
+    com_height: float = COM_HEIGHT
     """m, dz: the VRP height above the feet; b = sqrt(dz / g)."""
     t_a: float = 0.1
     """s, wrench transition duration T_a after touchdown and before lift-off."""
