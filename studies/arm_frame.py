@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from studies.retime_cost import FRONT_VIEW
-from toro_gym.metrics import tilt_deg
+from toro_gym.metrics import cos_tilt, tilt_deg
 from toro_gym.rules import ARM_REFLEX_JOINTS
 
 
@@ -47,7 +47,7 @@ def arm_frame(seed: int, t_from: float, t_to: float, gain: float) -> tuple[np.nd
         _, _, terminated, truncated, _ = env.step(a)
         done = terminated or truncated  # a fall ends the episode: no frame after it
         if loop.t >= t_from and round(loop.t * 10.0, 6) % 1.0 == 0.0:
-            tilt = tilt_deg(float(loop.data.xmat[loop.torso_id][8]))
+            tilt = tilt_deg(cos_tilt(loop.data.xmat[loop.torso_id]))
             arm = math.degrees(float(np.abs(st.q_joints[idx] - q0).max()))
             key = tilt if gain == 0.0 else arm
             if frame is None or key > best["key"]:

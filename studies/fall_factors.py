@@ -45,7 +45,7 @@ import numpy as np
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
 from toro_gym.constants import FOOT_WIDTH, LEFT
-from toro_gym.metrics import tilt_deg
+from toro_gym.metrics import cos_tilt, tilt_deg
 from toro_gym.rules import ArmReflexConfig
 
 ENV_ID = "toro_gym/WalkMixed-v0"
@@ -409,7 +409,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     loop = u.loop
     pushes = loop.cfg.pushes
     push_classes: list[str] = []
-    cos_tilt = 1.0  # the torso z axis against the vertical, smallest over the env steps
+    cos_min = 1.0  # the torso z axis against the vertical, smallest over the env steps
     cut: set[int] = set()  # steps whose swing was cut short
     held_step = -1  # the single support the timing rule's action was last set in
     done = False
@@ -437,7 +437,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             step = ref.footsteps[k] if k is not None else None
             if v.cut_sole_tilt_deg and step is not None:
                 sole = loop.data.site_xmat[loop.sole_site_ids[1 - step.foot]]
-                trigger = tilt_deg(float(sole[8])) > v.cut_sole_tilt_deg
+                trigger = tilt_deg(cos_tilt(sole)) > v.cut_sole_tilt_deg
             else:
                 trigger = towards > v.cut_swing_error
             if step is not None and k not in cut and trigger:
@@ -462,14 +462,14 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
                 held_step = loop.state.plan.step_index
         _, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-        cos_tilt = min(cos_tilt, float(loop.data.xmat[loop.torso_id][8]))
+        cos_min = min(cos_min, cos_tilt(loop.data.xmat[loop.torso_id]))
     t_end = loop.t
     x = float(loop.data.subtree_com[loop.pelvis_id][0])
     patch = loop.terrain_info.patch_at(x)
     env.close()
     return {"seed": task["seed"], "fell": bool(terminated), "termination_reason": info["termination_reason"],
             "sim_seconds": info["sim_time_s"], "distance_m": info["distance_m"], "patch": patch,
-            "tilt_max_deg": tilt_deg(cos_tilt),
+            "tilt_max_deg": tilt_deg(cos_min),
             "pushes": push_records(pushes, push_classes, bool(terminated), t_end)}
 
 

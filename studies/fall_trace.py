@@ -34,7 +34,7 @@ import numpy as np
 
 from eval._io import emit_json, map_episodes
 from toro_gym.constants import GRAVITY, TOTAL_MASS
-from toro_gym.metrics import tilt_deg
+from toro_gym.metrics import cos_tilt, tilt_deg
 
 ENV_ID = "toro_gym/WalkMixed-v0"
 ONSET_DEG = 10.0
@@ -76,8 +76,8 @@ def trace_episode(task: dict[str, Any]) -> dict[str, Any]:
         tr["t"].append(round(loop.t, 4))
         tr["contact"].append([bool(c) for c in loop.state.plan.contact])
         tr["dcm_err_cm"].append((100.0 * (info["dcm"] - info["dcm_ref"])[:2]).round(2).tolist())
-        tr["torso_tilt_deg"].append(round(tilt_deg(float(d.xmat[loop.torso_id][8])), 2))
-        tr["sole_tilt_deg"].append([round(tilt_deg(float(d.site_xmat[s][8])), 2) for s in loop.sole_site_ids])
+        tr["torso_tilt_deg"].append(round(tilt_deg(cos_tilt(d.xmat[loop.torso_id])), 2))
+        tr["sole_tilt_deg"].append([round(tilt_deg(cos_tilt(d.site_xmat[s])), 2) for s in loop.sole_site_ids])
         tr["fz_N"].append(w[:, 2].round(1).tolist())
         tr["cop_cm"].append([sole_cop_cm(w[f], d.site_xmat[s].reshape(3, 3)) if w[f, 2] > LOADED_FZ else None
                              for f, s in enumerate(loop.sole_site_ids)])

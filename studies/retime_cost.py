@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from eval._io import emit_json
-from toro_gym.metrics import tilt_deg
+from toro_gym.metrics import cos_tilt, tilt_deg
 from toro_gym.terrain import TERRAINS
 
 CASES: tuple[tuple[float, float, float | None], ...] = (
@@ -82,7 +82,7 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
             first = env.render()
             shots = [first, first]
         if lo < loop.t < td0 + 1.5:
-            tilt_now = tilt_deg(float(loop.data.xmat[loop.torso_id][8]))
+            tilt_now = tilt_deg(cos_tilt(loop.data.xmat[loop.torso_id]))
             if frame is not None and shots and tilt_now > tilt:
                 shots[1] = env.render()
             tilt = max(tilt, tilt_now)

@@ -78,6 +78,13 @@ class Recorder:
         return getattr(self, name)[: self.k]
 
 
+def cos_tilt(xmat: np.ndarray) -> float:
+    """Cosine of a frame's tilt from the vertical, its z axis against the world's, from its
+    row-major rotation matrix (a MuJoCo ``xmat`` / ``site_xmat`` row: the simulator's ground truth,
+    for the termination check and the metrics)."""
+    return float(xmat[8])
+
+
 def tilt_deg(cos_tilt: float) -> float:
     """A body's tilt from the vertical, deg, from the cosine of its z axis against the world's
     (``R[2, 2]``; clamped to [-1, 1] against rounding)."""
