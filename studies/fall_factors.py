@@ -101,7 +101,7 @@ class Variant:
     moves by ``com_height`` times the horizontal part of the torso's z axis (:func:`tilt_reflex_action`);
     below it, the action is zero. 0 = off."""
     arm_reflex: tuple[float, float] = (0.0, 0.0)
-    """``(K_p, K_d)`` of the arm reflex (``toro_gym.control.arm_reflex``), N m/rad and N m s/rad; (0, 0)
+    """``(K_p, K_d)`` of the arm reflex (``toro_gym.rules.arm_reflex``), N m/rad and N m s/rad; (0, 0)
     = off. Each arm's shoulder (pitch and roll) is given the torque ``A = K_p theta + K_d omega`` about
     the horizontal (``theta`` the torso's tilt as a rotation vector, ``omega`` its angular velocity,
     world, true state), so the torso gets ``-2 A``: angular momentum handed to the arms (and their mass
@@ -110,8 +110,8 @@ class Variant:
     arm_reflex_deadzone_deg: float = 0.0
     """Torso tilt below which the arm reflex does nothing, deg; it ramps in up to twice this."""
     arm_stiffness: float | None = None
-    """The arms' spring about their standing pose, N m/rad (``ArmReflex.update``); None: the WBC's
-    ``k_pose`` (100), against which the reflex torque is a posture offset that the arm reaches in
+    """The arms' spring about their standing pose, N m/rad (``toro_gym.rules.arm_reflex_references``);
+    None: the WBC's ``k_pose`` (100), against which the reflex torque is a posture offset that the arm reaches in
     0.1-0.2 s, after which the torque is gone. A softer spring lets the torque last."""
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}

@@ -1,4 +1,4 @@
-"""toro_gym.control.arm_reflex: the torque is about the tilt axis (scipy's rotations), its reaction turns
+"""toro_gym.rules.arm_reflex: the torque is about the tilt axis (scipy's rotations), its reaction turns
 the torso back in MuJoCo (the joint axes' signs), and it reaches the arms through the posture spring."""
 
 from __future__ import annotations
