@@ -111,8 +111,8 @@ class Variant:
     """Torso tilt below which the arm reflex does nothing, deg; it ramps in up to twice this."""
     arm_stiffness: float | None = None
     """The arms' spring about their standing pose, N m/rad (``toro_gym.rules.arm_reflex_references``);
-    None: the WBC's ``k_pose`` (100), against which the reflex torque is a posture offset that the arm reaches in
-    0.1-0.2 s, after which the torque is gone. A softer spring lets the torque last."""
+    None: the WBC's ``k_pose`` (100), against which the reflex torque is a posture offset that the arm
+    reaches in 0.1-0.2 s, after which the torque is gone. A softer spring lets the torque last."""
 
 _WIDE = {"step_range_x": 0.2, "step_range_y": 0.06}
 """The env's widest foothold ranges on the course (forward; sideways, the soles 2 cm apart)."""
