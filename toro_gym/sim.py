@@ -40,7 +40,7 @@ from toro_gym.control.mpc import WEIGHT_GROUPS, MomentumMPCConfig
 from toro_gym.control.mpc_tracking import MPCTracking
 from toro_gym.control.wbc import WBCConfig, WholeBodyController
 from toro_gym.estimation.momentum_kf import MomentumKF, MomentumKFConfig
-from toro_gym.metrics import Recorder, rollout_metrics
+from toro_gym.metrics import Recorder, cos_tilt, rollout_metrics
 from toro_gym.planning.footsteps import FootPose, GaitConfig
 from toro_gym.planning.reference import WalkingReference
 from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
@@ -293,16 +293,15 @@ class ClosedLoop:
     def read_state(self) -> bool:
         """Encoders and the ideal base estimator -> pinocchio (q, v); ankle F/T -> ``ft_wrench``.
         Returns whether the state read is finite."""
-        d, cfg = self.data, self.cfg
-        b = self.bridge
+        d, cfg, b, noisy = self.data, self.cfg, self.bridge, self._noisy
         finite = _read_sensors(
             d.qpos, d.qvel, d.sensordata, d.site_xmat, d.site_xpos, b.qadr0, b.dadr0, self.sens_pos,
             self.sens_vel, self.sens_ft_idx, self.ft_site_ids, self.sole_site_ids, self.foot_weight,
-            self.q, self.v, self.ft_wrench,
+            0.0 if noisy else cfg.ft_bias_force, self.q, self.v, self.ft_wrench,
         )
-        if self._noisy:
+        if noisy:  # the bias goes on after the noise
             self._add_noise()
-        self.ft_wrench[:, 2] += cfg.ft_bias_force
+            self.ft_wrench[:, 2] += cfg.ft_bias_force
         return finite
 
     def _add_noise(self) -> None:
@@ -345,31 +344,32 @@ class ClosedLoop:
         if self.kf is not None:
             self.kf.predict(self.ft_wrench, self.dyn.p_feet, CONTROL_DT)
             self.kf.update(self.dyn.x_c, self.dyn.h_g[0:3], self.dyn.h_g[3:6])
-        self.reference.sample(self.t, self.sample)
-        if self.cfg.swing_from_measured and self._relocate_lifting_feet():
-            self.reference.sample(self.t, self.sample)
-        if self.cfg.early_touchdown and self._land_early_feet():
-            self.reference.sample(self.t, self.sample)
+        cfg, reference, sample = self.cfg, self.reference, self.sample
+        t = self.tick_count * CONTROL_DT  # self.t
+        reference.sample(t, sample)
+        if cfg.swing_from_measured and self._relocate_lifting_feet():
+            reference.sample(t, sample)
+        if cfg.early_touchdown and self._land_early_feet():
+            reference.sample(t, sample)
         mpc = self.mpc
         if mpc is None:
-            out = self.wbc.compute(self.sample, self.q[7:])
+            out = self.wbc.compute(sample, self.q[7:])
         else:
             if mpc.due(self.tick_count):
                 self.measure_momentum()
-                mpc.plan(self.t, self.x_momentum, self.reference)
-            mpc.apply(self.t)
-            out = self.wbc.compute(self.sample, self.q[7:], mpc.f_grf_d, mpc.com_ref)
+                mpc.plan(t, self.x_momentum, reference)
+            mpc.apply(t)
+            out = self.wbc.compute(sample, self.q[7:], mpc.f_grf_d, mpc.com_ref)
             if self.prepare_ahead:
-                mpc.prepare_tick(self.tick_count, self.reference)
-        d.ctrl[self.motor_ids] = out.tau[self.torque_idx]
-        d.ctrl[self.neck_ids] = self.neck_ref
+                mpc.prepare_tick(self.tick_count, reference)
+        _write_ctrl(d.ctrl, self.motor_ids, out.tau, self.torque_idx, self.neck_ids, self.neck_ref)
         self.last_controller_us = (time.perf_counter_ns() - t0) * 1e-3
         self._apply_pushes()
         t1 = time.perf_counter_ns()
         mujoco.mj_step(self.model, d)
         self.last_step_us = (time.perf_counter_ns() - t1) * 1e-3
         self.tick_count += 1
-        if not np.isfinite(d.qacc).all() or d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+        if _bad_step(d.qacc, d.warning.number, _BADQACC):
             self.diverged = True
 
     def _relocate_lifting_feet(self) -> bool:
@@ -378,7 +378,10 @@ class ClosedLoop:
         the ticks before, and the solve tick would redo all of it (the paper's gait times are
         multiples of the MPC interval, so every lift-off transition starts on a solve tick); the
         relocation then waits one tick, the foot still bearing 99 % of its stance wrench."""
-        w = self.sample.contact_weight
+        w, prev = self.sample.contact_weight, self._prev_weight
+        if not (prev[0] >= 1.0 > w[0] or prev[1] >= 1.0 > w[1]):  # none starts (all ticks but ~1 a step)
+            prev[:] = w
+            return False
         solve_tick = self.mpc is not None and self.mpc.due(self.tick_count)
         moved = False
         for i in (LEFT, RIGHT):
@@ -394,10 +397,14 @@ class ClosedLoop:
 
     def _land_early_feet(self) -> bool:
         """Stop a descending swing foot that measures contact above its planned height."""
-        s, fz = self.sample, self.ft_wrench[:, 2]
+        s = self.sample
+        contact = s.contact.tolist()
+        if contact[LEFT] and contact[RIGHT]:
+            return False
+        fz = self.ft_wrench[:, 2]
         landed = False
         for i in (LEFT, RIGHT):
-            if s.contact[i]:
+            if contact[i]:
                 continue
             if s.foot_vel[i, 2] >= 0.0:  # rising: the reading in the air (bias, noise) is the zero
                 self._ft_apex[i] = fz[i]
@@ -409,6 +416,8 @@ class ClosedLoop:
     def _apply_pushes(self) -> None:
         f = self.data.xfrc_applied[self.torso_id]
         f[:] = 0.0
+        if not self.cfg.pushes:
+            return
         t = self.t
         for p in self.cfg.pushes:
             if p.t <= t < p.t + p.duration:
@@ -423,7 +432,7 @@ class ClosedLoop:
             return True
         if d.xpos[self.pelvis_id][2] < self.pelvis_z0 - 0.35:
             return True
-        return d.xmat[self.torso_id][8] < math.cos(math.radians(45.0))
+        return cos_tilt(d.xmat[self.torso_id]) < math.cos(math.radians(45.0))
 
 
 def yaw_of(R: np.ndarray) -> float:
@@ -462,20 +471,24 @@ def run_loop(
     return metrics, rec, loop
 
 
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
 NOISE_FIELDS = ("joint_noise_pos", "joint_noise_vel", "base_noise_pos", "base_noise_vel", "base_noise_angvel",
                 "ft_noise_force", "ft_noise_torque")
 """The white-noise settings of :class:`SimConfig`."""
 
 
 @kernel
-def _read_sensors(qpos, qvel, sensordata, site_xmat, site_xpos, qadr0, dadr0, sens_pos, sens_vel,
-                  sens_ft_idx, ft_site_ids, sole_site_ids, foot_weight, q, v, ft_wrench):  # pragma: no cover
+def _read_sensors(qpos, qvel, sensordata, site_xmat, site_xpos, qadr0, dadr0, sens_pos, sens_vel, sens_ft_idx,
+                  ft_site_ids, sole_site_ids, foot_weight, bias, q, v, ft_wrench):  # pragma: no cover
     """:meth:`ClosedLoop.read_state` without the noise: the ideal base estimator (MuJoCo's free joint,
     ``(w, x, y, z)`` quaternion and world linear velocity, to pinocchio's ``(x, y, z, w)`` and local
     velocity), the encoders, and the ankle F/T (force the shank side exerts on the foot, site frame)
     turned into the ground reaction wrench on the foot at the sole centre, world frame, neglecting the
     foot's inertia but not its weight: ``f_ground = -f_ankle - m_foot g``, ``tau_ground = -(t_ankle +
-    r x f_ankle)``, ``r = p_ankle - p_sole``. Returns whether ``q`` and ``v`` are finite."""
+    r x f_ankle)``, ``r = p_ankle - p_sole``; ``bias`` is added to the normal forces (the F/T calibration
+    error; 0 when noise is added after the reading, the bias then after it). Returns whether ``q`` and
+    ``v`` are finite."""
     a, dv = qadr0, dadr0
     w, x, y, z = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
     for k in range(3):
@@ -510,7 +523,7 @@ def _read_sensors(qpos, qvel, sensordata, site_xmat, site_xpos, qadr0, dadr0, se
         r0, r1, r2 = pa[0] - ps[0], pa[1] - ps[1], pa[2] - ps[2]
         ft_wrench[f, 0] = -fw[0]
         ft_wrench[f, 1] = -fw[1]
-        ft_wrench[f, 2] = -fw[2] + foot_weight[f]
+        ft_wrench[f, 2] = -fw[2] + foot_weight[f] + bias
         ft_wrench[f, 3] = -(tw[0] + r1 * fw[2] - r2 * fw[1])
         ft_wrench[f, 4] = -(tw[1] + r2 * fw[0] - r0 * fw[2])
         ft_wrench[f, 5] = -(tw[2] + r0 * fw[1] - r1 * fw[0])
@@ -520,3 +533,22 @@ def _read_sensors(qpos, qvel, sensordata, site_xmat, site_xpos, qadr0, dadr0, se
     for k in range(v.shape[0]):
         acc += v[k]
     return np.isfinite(acc)
+
+
+@kernel
+def _write_ctrl(ctrl, motor_ids, tau, torque_idx, neck_ids, neck_ref):  # pragma: no cover
+    """The tick's actuator commands: the WBC's torques on the torque motors, the neck's position
+    references on its servos."""
+    for i in range(motor_ids.shape[0]):
+        ctrl[motor_ids[i]] = tau[torque_idx[i]]
+    for i in range(neck_ids.shape[0]):
+        ctrl[neck_ids[i]] = neck_ref[i]
+
+
+@kernel
+def _bad_step(qacc, warnings, badqacc):  # pragma: no cover
+    """Whether ``mj_step`` diverged: a non-finite acceleration or a bad-qacc warning."""
+    for x in qacc:
+        if not np.isfinite(x):
+            return True
+    return warnings[badqacc] > 0

@@ -44,6 +44,9 @@ class CentroidalDynamics:
     - ``nu_feet`` (2, 6): sole twists (linear; angular velocity), world.
     - ``Jdot_nu_feet`` (2, 6): the sole drift accelerations ``Jdot nu`` in CoM coordinates.
     - ``h_g`` (6,): centroidal momentum (linear, angular about the CoM), world.
+
+    They are views of one buffer, ``packed`` (:func:`packed_views`), which the kernels take instead:
+    in the loop (caches cold after ``mj_step``) a kernel call costs about 0.3 µs per array argument.
     """
 
     def __init__(self, model: pin.Model):
@@ -56,57 +59,47 @@ class CentroidalDynamics:
         if model.names[self.root_joint] != "root" or model.joints[self.root_joint].nv != 6:
             raise ValueError(f"expected a free-flyer root joint for body {ROOT_BODY!r}")
         nv = self.nv
-        self.x_c = np.zeros(3)
-        self.xd_c = np.zeros(3)
-        self.R_c = np.eye(3)
-        self.omega_c = np.zeros(3)
-        self.nu = np.zeros(nv)
-        self.p_feet = np.zeros((2, 3))
-        self.R_feet = np.zeros((2, 3, 3))
-        self.J_feet = np.zeros((2, 6, nv))
-        self.nu_feet = np.zeros((2, 6))
-        self.Jdot_nu_feet = np.zeros((2, 6))
-        self.h_g = np.zeros(6)
-        self._J_raw = np.zeros((2, 6, nv))  # pinocchio's sole Jacobians w.r.t. v
-        self._a_raw = np.zeros((2, 6))  # ... and classical accelerations at zero joint acceleration
-        self.Delta = np.zeros((6, nv))  # T^-1 - I, rows 0:6
-        self.Tdot = np.zeros((6, nv))  # rows 0:6 of Tdot (the rest is zero)
+        self.packed = np.zeros(_PACKED_HEAD + 25 * nv)
+        (self.x_c, self.xd_c, self.omega_c, self.h_g, self.R_c, self.p_feet, self.R_feet, self.nu_feet,
+         self.Jdot_nu_feet, self.nu, self.Delta, self.Tdot, self.J_feet) = packed_views(self.packed, nv)
+        # Delta: T^-1 - I, rows 0:6; Tdot: its rows 0:6 (the rest is zero)
+        self.R_c[:] = np.eye(3)
         self._zero_a = np.zeros(nv)
+        data = self.data
+        self.M_pin = data.M
+        """pinocchio's inertia matrix (crba's, symmetric; a view of ``data.M``, set by :meth:`update`)."""
+        self.C_pin = data.C
+        """pinocchio's Coriolis matrix (a view of ``data.C``)."""
+        # views of the pinocchio results the kernel reads (eigenpy maps data's fixed-size storage, so
+        # they stay valid and current; fetching them costs ~1 us each per tick)
+        self._pin_views = (data.oMi[self.root_joint].rotation, data.Ag, data.dAg, data.com[0],
+                           *(data.oMf[f].translation for f in self.foot_frames),
+                           *(data.oMf[f].rotation for f in self.foot_frames))
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
         """Recompute everything for the state ``(q, v)`` (pinocchio layout)."""
         model, data = self.model, self.data
         # crba + Coriolis + dCCRBA give M, C (with the joint placements and Jacobians), Ag, dAg and
-        # the CoM; cheaper than computeAllTerms, which also builds terms this controller never uses
+        # the CoM; cheaper than computeAllTerms, which also builds terms this controller never uses.
+        # No updateFramePlacements: getFrameJacobian sets the placement of its frame, data.oMf[frame]
+        # (the only frames read here)
         pin.crba(model, data, q)
         pin.computeCoriolisMatrix(model, data, q, v)
         pin.computeCentroidalMapTimeVariation(model, data, q, v)
-        pin.updateFramePlacements(model, data)
         pin.forwardKinematics(model, data, q, v, self._zero_a)  # the feet's classical accelerations
-        for i, fid in enumerate(self.foot_frames):
-            oMf = data.oMf[fid]
-            self.p_feet[i] = oMf.translation
-            self.R_feet[i] = oMf.rotation
-            self._J_raw[i] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            self._a_raw[i] = acc.vector
-        self.R_c[:] = data.oMi[self.root_joint].rotation
-        _com_coordinates(
-            self.R_c, data.Ag, data.dAg, data.com[0], v, self.mass, self._J_raw, self._a_raw,
-            self.x_c, self.xd_c, self.omega_c, self.nu, self.h_g, self.Delta, self.Tdot,
-            self.J_feet, self.nu_feet, self.Jdot_nu_feet,
-        )
+        left, right = self.foot_frames
+        J_left = pin.getFrameJacobian(model, data, left, pin.LOCAL_WORLD_ALIGNED)
+        a_left = pin.getFrameClassicalAcceleration(model, data, left, pin.LOCAL_WORLD_ALIGNED)
+        J_right = pin.getFrameJacobian(model, data, right, pin.LOCAL_WORLD_ALIGNED)
+        a_right = pin.getFrameClassicalAcceleration(model, data, right, pin.LOCAL_WORLD_ALIGNED)
+        _com_coordinates(*self._pin_views, v, self.mass, J_left, J_right, a_left.vector, a_right.vector,
+                         self.packed)
 
     # ------------------------------------------------------------------ CoM-coordinate products
     def feedforward(self, nudot_d: np.ndarray, nu_d: np.ndarray, out: np.ndarray) -> np.ndarray:
         """``out = M nudot_d + C nu_d`` in CoM coordinates (eqs. (12) and (16) stacked)."""
-        feedforward(self.Delta, self.Tdot, self.data.M, self.data.C, nudot_d, nu_d, out)
+        feedforward(self.Delta, self.Tdot, self.M_pin, self.C_pin, nudot_d, nu_d, out)
         return out
-
-    @property
-    def M_pin(self) -> np.ndarray:
-        """pinocchio's inertia matrix (crba's, symmetric)."""
-        return self.data.M
 
     def mass_matrix(self) -> np.ndarray:
         """M in CoM coordinates, ``T^-T M_pin T^-1`` (a new array; not for the hot path)."""
@@ -120,16 +113,44 @@ class CentroidalDynamics:
         Tinv[0:6] += self.Delta
         Tdot = np.zeros((self.nv, self.nv))
         Tdot[0:6] = self.Tdot
-        return Tinv.T @ (self.data.C - self.M_pin @ Tinv @ Tdot) @ Tinv
+        return Tinv.T @ (self.C_pin - self.M_pin @ Tinv @ Tdot) @ Tinv
+
+
+_PACKED_HEAD = 72
+"""Size of the fixed-size part of ``CentroidalDynamics.packed`` (:func:`packed_views`)."""
 
 
 @kernel
-def _com_coordinates(R, Ag, dAg, com, v, m, J_raw, a_raw, x_c, xd_c, omega_c, nu, h_g, Delta, Tdot,
-                     J_feet, nu_feet, Jdot_nu_feet):  # pragma: no cover
+def packed_views(packed, nv):  # pragma: no cover
+    """The arrays of :class:`CentroidalDynamics` as views of its buffer ``packed``: ``x_c``, ``xd_c``,
+    ``omega_c`` (3,), ``h_g`` (6,), ``R_c`` (3, 3), ``p_feet`` (2, 3), ``R_feet`` (2, 3, 3), ``nu_feet``,
+    ``Jdot_nu_feet`` (2, 6) (``_PACKED_HEAD`` values), then ``nu`` (nv,), ``Delta``, ``Tdot`` (6, nv),
+    ``J_feet`` (2, 6, nv)."""
+    o = _PACKED_HEAD + nv
+    return (packed[0:3], packed[3:6], packed[6:9], packed[9:15], packed[15:24].reshape(3, 3),
+            packed[24:30].reshape(2, 3), packed[30:48].reshape(2, 3, 3), packed[48:60].reshape(2, 6),
+            packed[60:72].reshape(2, 6), packed[72:o], packed[o:o + 6 * nv].reshape(6, nv),
+            packed[o + 6 * nv:o + 12 * nv].reshape(6, nv), packed[o + 12 * nv:o + 24 * nv].reshape(2, 6, nv))
+
+
+@kernel
+def _com_coordinates(R_root, Ag, dAg, com, p_left, p_right, R_left, R_right, v, m, J_left, J_right, a_left,
+                     a_right, packed):  # pragma: no cover
     """The CoM-coordinate quantities of :meth:`CentroidalDynamics.update` from pinocchio's (see the
-    module docstring): ``J_com = Ag[0:3] / m``, ``h_g = Ag v``, ``T^-1 - I`` (``Delta``, rows 0:6),
-    ``Tdot`` rows 0:6, sole Jacobians ``J_nu = J T^-1``, twists ``J v`` and drifts
-    ``Jdot_nu nu = a - J_nu Tdot v`` with ``Tdot v = (dAg[0:3] v / m, 0, 0)``."""
+    module docstring) into ``packed``: ``J_com = Ag[0:3] / m``, ``h_g = Ag v``, ``T^-1 - I``
+    (``Delta``, rows 0:6), ``Tdot`` rows 0:6, sole Jacobians ``J_nu = J T^-1`` (from pinocchio's ``J``
+    w.r.t. ``v``), twists ``J v`` and drifts ``Jdot_nu nu = a - J_nu Tdot v`` with
+    ``Tdot v = (dAg[0:3] v / m, 0, 0)`` (``a``: the classical accelerations at zero joint
+    acceleration); also copies the waist and sole poses."""
+    x_c, xd_c, omega_c, h_g, R, p_feet, R_feet, nu_feet, Jdot_nu_feet, nu, Delta, Tdot, J_feet = packed_views(
+        packed, v.shape[0])
+    for i in range(3):
+        p_feet[0, i] = p_left[i]
+        p_feet[1, i] = p_right[i]
+        for j in range(3):
+            R[i, j] = R_root[i, j]
+            R_feet[0, i, j] = R_left[i, j]
+            R_feet[1, i, j] = R_right[i, j]
     nv = v.shape[0]
     inv_m = 1.0 / m
     for r in range(6):
@@ -176,17 +197,19 @@ def _com_coordinates(R, Ag, dAg, com, v, m, J_raw, a_raw, x_c, xd_c, omega_c, nu
         Tdot[3 + i, 4] = -R[i, 0] * wz + R[i, 2] * wx
         Tdot[3 + i, 5] = R[i, 0] * wy - R[i, 1] * wx
     for f in range(2):
+        J_raw = J_left if f == 0 else J_right
+        a_raw = a_left if f == 0 else a_right
         for r in range(6):
             s = 0.0
             for c in range(nv):
-                s += J_raw[f, r, c] * v[c]
+                s += J_raw[r, c] * v[c]
             nu_feet[f, r] = s
             for c in range(nv):
-                s = J_raw[f, r, c]
+                s = J_raw[r, c]
                 for k in range(6):
-                    s += J_raw[f, r, k] * Delta[k, c]
+                    s += J_raw[r, k] * Delta[k, c]
                 J_feet[f, r, c] = s
-            Jdot_nu_feet[f, r] = a_raw[f, r] - (acom[r] if r < 3 else 0.0)
+            Jdot_nu_feet[f, r] = a_raw[r] - (acom[r] if r < 3 else 0.0)
 
 
 @kernel

@@ -41,15 +41,15 @@ import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym.constants import CONTROL_DT
-from toro_gym.control.momentum_model import u_to_wrenches
+from toro_gym.control.momentum_model import reference_wrenches, u_to_wrenches
 from toro_gym.control.mpc import MomentumMPC, MomentumMPCConfig
 from toro_gym.planning.reference import ReferenceSample
 
 STAGES_PER_PIECE = 4
 """Riccati stages per piece of the preparation spread over ticks (:meth:`MPCTracking.prepare_tick`):
-with N = 20, one piece of reference knots, one of stage models, one of their discretization, then 5
-of 4 stages each, on the 8 ticks before a solve (each piece 20-60 us in the loop; measured with
-``eval.bench``'s per-phase p99)."""
+with N = 20, one piece of reference knots (and the wrenches realizing them, the MPC's ``u_bar``), one
+of stage models, one of their discretization, then 5 of 4 stages each, on the 8 ticks before a solve
+(each piece 20-60 us in the loop; measured with ``eval.bench``'s per-phase p99)."""
 _DONE = object()
 
 
@@ -73,7 +73,6 @@ class MPCTracking:
         self._f_prev = np.zeros((2, 6))
         self._cur = np.zeros(13)  # (c0, l0, k0, F, t0) of the current plan
         self._prev = np.zeros(13)  # ... and of the previous one, for the cross-fade
-        self._force = np.zeros(3)
         self._cop_ref = np.zeros((n, 2))
         self._x_ref = np.zeros((n, 9))
         self.solves = 0
@@ -102,11 +101,9 @@ class MPCTracking:
         """The MPC's references for a solve at ``t``: targets at the end of each stage (knots
         1..N), feet and contacts over it (knots 0..N-1); returns the stage contacts."""
         self._sample_knots(t, reference)
-        self._cop_ref[:] = self._k_vrp[1:, 0:2]
-        self._x_ref[:, 0:3] = self._k_com[1:]
-        self._x_ref[:, 3:6] = self.m * self._k_vel[1:]
-        contact = self._k_contact[:-1].copy()
-        contact[~contact.any(axis=1)] = True  # no flight phases in a walk; guard against a planner edge
+        contact = np.empty((self.cfg.horizon, 2), dtype=bool)
+        _stage_arrays(self._k_com, self._k_vel, self._k_vrp, self._k_contact, self.m, self._cop_ref,
+                      self._x_ref, contact)
         return contact
 
     def _preparation(self, t: float, reference, x_lin: np.ndarray | None, stages_per_step: int):
@@ -116,9 +113,12 @@ class MPCTracking:
         token = self._token(t, reference)
         self._prepared = None
         contact = self._stage_references(t, reference)
+        cfg, p_feet = self.cfg, self._k_feet[:-1]
+        # the MPC's default u_bar, here rather than with the stage models (the heaviest piece)
+        u_bar = reference_wrenches(self._x_ref, self._cop_ref, p_feet, contact, cfg.dt, cfg.mass, cfg.gravity)
         if stages_per_step:
             yield
-        steps = self.mpc.prepare_steps(self._cop_ref, self._x_ref, self._k_feet[:-1], contact,
+        steps = self.mpc.prepare_steps(self._cop_ref, self._x_ref, p_feet, contact, u_bar=u_bar,
                                        x_lin=x_lin, stages_per_step=stages_per_step)
         for _ in steps:
             yield
@@ -173,16 +173,8 @@ class MPCTracking:
         elif not self._prepared_for(t, reference):
             self.prepare(t, reference)
         u = self.mpc.feedback(x0)
-        self._f_prev[:] = self._f_cur
-        self._f_cur[:] = u_to_wrenches(u[0])
-        self._force[:] = self._f_cur[:, 0:3].sum(axis=0)
-        self._prev[:] = self._cur
-        self._cur[0:9] = x0
-        self._cur[9:12] = self._force
-        self._cur[12] = t
-        if self.solves == 0:
-            self._prev[:] = self._cur
-            self._f_prev[:] = self._f_cur
+        _new_plan(np.asarray(x0, dtype=float), t, u_to_wrenches(u[0]), self.solves == 0, self._cur,
+                  self._prev, self._f_cur, self._f_prev)
         self.solves += 1
 
     def _sample_knots(self, t: float, reference) -> None:
@@ -196,26 +188,45 @@ class MPCTracking:
             and abs(t - self._k_t - self.cfg.dt) < 1e-9
         )
         first = n if shifted else 0
+        knots = self._k_com, self._k_vel, self._k_vrp, self._k_feet, self._k_contact
         if shifted:
-            for a in (self._k_com, self._k_vel, self._k_vrp, self._k_feet, self._k_contact):
-                a[:-1] = a[1:]
+            _shift_knots(*knots)
         s = self._k_sample
         for i in range(first, n + 1):
             reference.sample(t + self._knots[i], s)
-            self._k_com[i] = s.com_pos
-            self._k_vel[i] = s.com_vel
-            self._k_vrp[i] = s.vrp
-            self._k_feet[i] = s.foot_pos
-            self._k_contact[i] = s.contact
+            _set_knot(i, s.com_pos, s.com_vel, s.vrp, s.foot_pos, s.contact, *knots)
         self._k_owner, self._k_revision, self._k_t = reference, reference.revision, t
 
     def apply(self, t: float) -> None:
         """Set ``com_ref`` to the plan integrated to time ``t`` (the first stage's wrench held: exact
         for the momentum dynamics) and ``f_grf_d``, both cross-faded from the previous plan over the
         first MPC interval after a solve."""
-        c = self.com_ref
         _apply(self._cur, self._prev, self._f_cur, self._f_prev, t, self.cfg.dt, self.m, self.g,
-               self.f_grf_d, c[0], c[1], c[2])
+               self.f_grf_d, self.com_ref)
+
+
+@kernel
+def _new_plan(x0, t, f_new, first, cur, prev, f_cur, f_prev):  # pragma: no cover
+    """:meth:`MPCTracking.plan`'s bookkeeping: the current plan (c0, l0, k0, F, t0) and its first
+    stage's foot wrenches become the previous ones (the first plan is both), ``F`` the wrenches'
+    total force."""
+    for i in range(2):
+        for k in range(6):
+            f_prev[i, k] = f_cur[i, k]
+            f_cur[i, k] = f_new[i, k]
+    for k in range(13):
+        prev[k] = cur[k]
+    for k in range(9):
+        cur[k] = x0[k]
+    for k in range(3):
+        cur[9 + k] = f_cur[0, k] + f_cur[1, k]
+    cur[12] = t
+    if first:
+        for k in range(13):
+            prev[k] = cur[k]
+        for i in range(2):
+            for k in range(6):
+                f_prev[i, k] = f_cur[i, k]
 
 
 @kernel
@@ -231,9 +242,9 @@ def _integrate(plan, t, m, g, out):  # pragma: no cover
 
 
 @kernel
-def _apply(cur, prev, f_cur, f_prev, t, dt, m, g, f_grf_d, com_pos, com_vel, com_acc):  # pragma: no cover
+def _apply(cur, prev, f_cur, f_prev, t, dt, m, g, f_grf_d, com_ref):  # pragma: no cover
     """:meth:`MPCTracking.apply`: ``s = (t - t_solve) / dt`` fades from the previous plan (0) to the
-    current one (1)."""
+    current one (1); ``com_ref`` (3, 3) rows position, velocity, acceleration."""
     new = np.empty(9)
     old = np.empty(9)
     _integrate(cur, t, m, g, new)
@@ -249,7 +260,49 @@ def _apply(cur, prev, f_cur, f_prev, t, dt, m, g, f_grf_d, com_pos, com_vel, com
         for i in range(2):
             for k in range(6):
                 f_grf_d[i, k] = f_cur[i, k]
-    for k in range(3):
-        com_pos[k] = new[k]
-        com_vel[k] = new[3 + k]
-        com_acc[k] = new[6 + k]
+    for r in range(3):
+        for k in range(3):
+            com_ref[r, k] = new[3 * r + k]
+
+
+@kernel
+def _shift_knots(k_com, k_vel, k_vrp, k_feet, k_contact):  # pragma: no cover
+    """Knots 1..N of the last solve's reference become knots 0..N-1 (:meth:`MPCTracking._sample_knots`)."""
+    for i in range(k_com.shape[0] - 1):
+        for a in range(3):
+            k_com[i, a] = k_com[i + 1, a]
+            k_vel[i, a] = k_vel[i + 1, a]
+            k_vrp[i, a] = k_vrp[i + 1, a]
+            for f in range(2):
+                k_feet[i, f, a] = k_feet[i + 1, f, a]
+        for f in range(2):
+            k_contact[i, f] = k_contact[i + 1, f]
+
+
+@kernel
+def _set_knot(i, com, vel, vrp, feet, contact, k_com, k_vel, k_vrp, k_feet, k_contact):  # pragma: no cover
+    """Knot ``i`` from a reference sample."""
+    for a in range(3):
+        k_com[i, a] = com[a]
+        k_vel[i, a] = vel[a]
+        k_vrp[i, a] = vrp[a]
+        for f in range(2):
+            k_feet[i, f, a] = feet[f, a]
+    for f in range(2):
+        k_contact[i, f] = contact[f]
+
+
+@kernel
+def _stage_arrays(k_com, k_vel, k_vrp, k_contact, m, cop_ref, x_ref, contact):  # pragma: no cover
+    """:meth:`MPCTracking._stage_references` from the knots: CoP references (the VRP's xy), CoM and
+    linear momentum targets at knots 1..N, the contacts of knots 0..N-1; a stage with no foot in
+    contact gets both (no flight phases in a walk; a guard against a planner edge)."""
+    for i in range(cop_ref.shape[0]):
+        cop_ref[i, 0] = k_vrp[i + 1, 0]
+        cop_ref[i, 1] = k_vrp[i + 1, 1]
+        for a in range(3):
+            x_ref[i, a] = k_com[i + 1, a]
+            x_ref[i, 3 + a] = m * k_vel[i + 1, a]
+        flight = not (k_contact[i, 0] or k_contact[i, 1])
+        for f in range(2):
+            contact[i, f] = k_contact[i, f] or flight

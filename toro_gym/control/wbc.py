@@ -32,9 +32,9 @@ import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym._validate import check_range
-from toro_gym.constants import GRAVITY
+from toro_gym.constants import COM_HEIGHT, GRAVITY
 from toro_gym.control.contact_qp import ContactQP, ContactQPConfig
-from toro_gym.control.dynamics import CentroidalDynamics, feedforward
+from toro_gym.control.dynamics import CentroidalDynamics, feedforward, packed_views
 
 
 def _vec(*v: float) -> tuple[float, ...]:
@@ -45,7 +45,7 @@ def _vec(*v: float) -> tuple[float, ...]:
 class WBCConfig:
     """Gains of the whole-body controller (SI units; 3-tuples are world x, y, z)."""
 
-    com_height: float = 0.88
+    com_height: float = COM_HEIGHT
     """Delta z in b = sqrt(Delta z / g), m: the CoM height above the soles used by the gain coupling (20)."""
     k_xi: tuple[float, float, float] = _vec(3.0, 3.0, 3.0)
     """DCM error gain K_xi = b/m K_c of (21), 1/s; sets K_c = m/b K_xi."""
@@ -189,20 +189,25 @@ class WholeBodyController:
         self.m = dyn.mass
         b = config.b
         self.b = b
-        self.K_c = self.m / b * np.asarray(config.k_xi)
-        self.D_c = config.damping_scale * (self.m / b + b * self.K_c)
-        self.K_w = np.asarray(config.k_waist)
-        self.B_w = np.asarray(config.d_waist)
-        self.K_f = np.concatenate([config.k_foot_lin, config.k_foot_rot])
-        self.D_f = np.concatenate([config.d_foot_lin, config.d_foot_rot])
-        self.D_stab = np.array([config.d_stab_lin] * 3 + [config.d_stab_rot] * 3)
+        # the constant vectors, as views of one array for the kernels (like CentroidalDynamics.packed)
+        self._params = np.zeros((6, 6))
+        p = self._params
+        self.K_c, self.K_w, self.D_c, self.B_w = p[0, 0:3], p[0, 3:6], p[1, 0:3], p[1, 3:6]
+        self.K_f, self.D_f, self.D_stab, self.w_g = p[2], p[3], p[4], p[5]
+        self.K_c[:] = self.m / b * np.asarray(config.k_xi)
+        self.D_c[:] = config.damping_scale * (self.m / b + b * self.K_c)
+        self.K_w[:] = config.k_waist
+        self.B_w[:] = config.d_waist
+        self.K_f[:] = np.concatenate([config.k_foot_lin, config.k_foot_rot])
+        self.D_f[:] = np.concatenate([config.d_foot_lin, config.d_foot_rot])
+        self.D_stab[:] = [config.d_stab_lin] * 3 + [config.d_stab_rot] * 3
         self.D_stab *= float(config.stabilization)  # zero: no stance-foot damping
+        self.w_g[2] = -self.m * GRAVITY
         self.leg_cols = 6 + np.asarray(leg_idx)
         self.pose_idx = np.asarray(pose_idx)
         self.q_pose_ref = np.asarray(q_pose_ref, dtype=float).copy()
         self.tau_limit = np.asarray(tau_limit, dtype=float)
         self.R_waist_ref = np.eye(3)
-        self.w_g = np.array([0.0, 0.0, -self.m * GRAVITY, 0.0, 0.0, 0.0])
         self.out = WBCOutput(
             tau=np.zeros(self.nj),
             f_grf=np.zeros((2, 6)),
@@ -210,9 +215,8 @@ class WholeBodyController:
             w_imp_feet=np.zeros((2, 6)),
             w_stabil=np.zeros((2, 6)),
         )
-        self._nu_d = np.zeros(nv)
-        self._nudot_d = np.zeros(nv)
-        self._ff = np.zeros(nv)
+        self._task = np.zeros((3, nv))
+        self._nu_d, self._nudot_d, self._ff = self._task
         self._r = np.zeros((2, 3))
         self._alpha = np.zeros(2)
         self._b_qp = np.zeros(6)
@@ -230,34 +234,43 @@ class WholeBodyController:
         references of (9) and (12) (the MPC's), else the planner's."""
         cfg, dyn, out = self.cfg, self.dyn, self.out
         alpha = self._alpha
-        alpha[:] = ref.contact_weight if cfg.wrench_transition else ref.contact
-        c = ref.com_pva if com_ref is None else com_ref
         _tasks(
-            c[0], c[1], c[2], ref.foot_pos, ref.foot_vel, ref.foot_acc,
-            ref.foot_rpy, ref.foot_angvel, ref.foot_angacc,
-            dyn.x_c, dyn.xd_c, dyn.R_c, dyn.omega_c, dyn.p_feet, dyn.R_feet, dyn.J_feet, dyn.nu_feet,
-            dyn.Jdot_nu_feet, dyn.Delta, dyn.Tdot, dyn.M_pin, dyn.data.C, self.leg_cols,
-            self.K_c, self.D_c, self.K_w, self.B_w, self.R_waist_ref, self.K_f, self.D_f, self.w_g,
-            self._nu_d, self._nudot_d, self._ff, out.w_c_imp, out.w_imp_feet, self._r, self._b_qp,
+            ref.contact_weight if cfg.wrench_transition else ref.contact,
+            ref.com_pva if com_ref is None else com_ref, ref.feet, dyn.packed, dyn.M_pin, dyn.C_pin,
+            self.leg_cols, self._params, self.R_waist_ref, alpha, self._task, out.w_c_imp, out.w_imp_feet,
+            self._r, self._b_qp,
         )
         # (13)-(14), (25): contact wrenches
-        f = self.qp.solve(self._r, dyn.R_feet, alpha, out.w_imp_feet, self._b_qp, f_grf_d)
-        out.f_grf[:] = f
-        out.qp_nonoptimal = bool(self.qp.nonoptimal)
+        qp = self.qp
+        f = qp.solve(self._r, dyn.R_feet, alpha, out.w_imp_feet, self._b_qp, f_grf_d)
+        out.qp_nonoptimal = qp.nonoptimal
         out.clipped = _torques(
-            self._ff, f, alpha, dyn.nu_feet, dyn.nu, self.D_stab, dyn.J_feet, q_joints, self.pose_idx,
-            self.q_pose_ref, cfg.k_pose, cfg.d_pose, self.tau_limit, out.tau, out.w_stabil,
+            self._ff, f, alpha, dyn.packed, self._params, q_joints, self.pose_idx, self.q_pose_ref,
+            cfg.k_pose, cfg.d_pose, self.tau_limit, out.tau, out.f_grf, out.w_stabil,
         )
         return out
 
 
 @kernel
-def _tasks(com_pos_d, com_vel_d, com_acc_d, foot_pos_d, foot_vel_d, foot_acc_d, foot_rpy_d, foot_angvel_d,
-           foot_angacc_d, x_c, xd_c, R_c, omega_c, p_feet, R_feet, J_feet, nu_feet, Jdot_nu_feet, Delta, Tdot,
-           M, C, leg_cols, K_c, D_c, K_w, B_w, R_waist_ref, K_f, D_f, w_g,
-           nu_d, nudot_d, ff, w_c_imp, w_imp, r, b_qp):  # pragma: no cover
-    """Steps 1-3 and the QP data of :class:`WholeBodyController` (the module docstring's list)."""
-    nv = nu_d.shape[0]
+def _tasks(weight, com_d, feet_d, dyn, M, C, leg_cols, params, R_waist_ref, alpha, task, w_c_imp, w_imp, r,
+           b_qp):  # pragma: no cover
+    """Steps 1-3 and the QP data of :class:`WholeBodyController` (the module docstring's list):
+    ``alpha`` = the feet's contact ``weight`` (floats, or the contact flags as 0 / 1); ``com_d``
+    (3, 3): rows CoM position, velocity and acceleration references; ``feet_d`` (6, 2, 3): the
+    sample's foot references (``ReferenceSample.feet``); ``dyn``: ``CentroidalDynamics.packed``;
+    ``params``: the controller's gains and ``w_g``; ``task`` (3, nv): rows ``nu^d``, ``nudot^d`` and
+    the feed-forward."""
+    nv = task.shape[1]
+    x_c, xd_c, omega_c, _, R_c, p_feet, R_feet, nu_feet, Jdot_nu_feet, _, Delta, Tdot, J_feet = packed_views(
+        dyn, nv)
+    com_pos_d, com_vel_d, com_acc_d = com_d[0], com_d[1], com_d[2]
+    foot_pos_d, foot_vel_d, foot_acc_d, foot_rpy_d, foot_angvel_d, foot_angacc_d = (
+        feet_d[0], feet_d[1], feet_d[2], feet_d[3], feet_d[4], feet_d[5])
+    K_c, K_w, D_c, B_w = params[0, 0:3], params[0, 3:6], params[1, 0:3], params[1, 3:6]
+    K_f, D_f, w_g = params[2], params[3], params[5]
+    nu_d, nudot_d, ff = task[0], task[1], task[2]
+    for f in range(2):
+        alpha[f] = weight[f]
     # (7): nu^d = J^-1 xdot^d, nudot^d = J^-1 (xddot^d - Jdot nu) with the Jacobian at the actual
     # state. The CoM columns of a sole Jacobian are (I; 0); omega_c^d = 0 and qdot_pose^d = 0, so
     # only the 12 x 12 leg block is solved.
@@ -309,18 +322,22 @@ def _tasks(com_pos_d, com_vel_d, com_acc_d, foot_pos_d, foot_vel_d, foot_acc_d, 
 
 
 @kernel
-def _torques(ff, f_grf, alpha, nu_feet, nu, D_stab, J_feet, q_joints, pose_idx, q_pose_ref, k_pose, d_pose,
-             tau_limit, tau, w_stabil):  # pragma: no cover
-    """Section IV-C and (15)/(23): stance-foot damping and the clipped joint torques; returns the
-    number of clipped joints.
+def _torques(ff, f_qp, alpha, dyn, params, q_joints, pose_idx, q_pose_ref, k_pose, d_pose, tau_limit, tau,
+             f_grf, w_stabil):  # pragma: no cover
+    """Section IV-C and (15)/(23): stance-foot damping and the clipped joint torques for the QP's foot
+    wrenches ``f_qp`` (copied to ``f_grf``); returns the number of clipped joints. ``dyn``, ``params``
+    as in :func:`_tasks`.
 
     The paper writes w_stabil = -D nu added to w in (23); with (23)'s "-J^T w" (the robot exerts -w
     on the foot, cf. (24)) a damper must enter as +D nu, which is what we implement: the force the
     robot applies to a moving stance foot is -D nu. ``D_stab`` is zero without stabilization; the
     damping is ramped with the contact weight."""
     nj = tau.shape[0]
+    _, _, _, _, _, _, _, nu_feet, _, nu, _, _, J_feet = packed_views(dyn, nj + 6)
+    D_stab = params[4]
     for f in range(2):
         for k in range(6):
+            f_grf[f, k] = f_qp[f, k]
             w_stabil[f, k] = D_stab[k] * nu_feet[f, k] * alpha[f]
     for j in range(nj):
         s = ff[6 + j]

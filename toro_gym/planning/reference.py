@@ -65,6 +65,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from toro_gym._jit import kernel
 from toro_gym.constants import GRAVITY, LEFT, RIGHT
 from toro_gym.planning.dcm import SLICES, DcmTrajectory, anchored_solution, merge_knots
 from toro_gym.planning.footsteps import (
@@ -115,6 +116,7 @@ class ReferenceSample:
         "com_pos",
         "com_vel",
         "com_acc",
+        "feet",
         "dcm",
         "dcm_vel",
         "vrp",
@@ -139,6 +141,8 @@ class ReferenceSample:
         self.com_pva = self._com[0:9].reshape(3, 3)
         """(3, 3) rows ``com_pos``, ``com_vel``, ``com_acc`` (the same memory)."""
         self._feet = np.zeros((6, 2, 3))
+        self.feet = self._feet
+        """(6, 2, 3) rows ``foot_pos`` ... ``foot_angacc`` (the same memory)."""
         self.foot_pos = self._feet[0]
         """(2, 3) sole centres."""
         self.foot_vel = self._feet[1]
@@ -763,21 +767,10 @@ class WalkingReference:
             fstarts, entries = self._feet_tl[foot]
             e = entries[bisect_right(fstarts, tc) - 1]
             if e[0] == _STAT:
-                feet[:, foot, :] = e[1]
-                out.contact[foot] = True
-                if t_a > 0.0:
-                    w = (tc - e[2]) / t_a
-                    w2 = (e[3] - tc) / t_a
-                    if w2 < w:
-                        w = w2
-                    out.contact_weight[foot] = 1.0 if w > 1.0 else (0.0 if w < 0.0 else w)
-                else:
-                    out.contact_weight[foot] = 1.0
+                _stance_into(e[1], tc, e[2], e[3], t_a, feet, out.contact, out.contact_weight, foot)
             else:
-                out.contact[foot] = False
-                out.contact_weight[foot] = 0.0
                 tmp, planar = self._swing_coords(e, tc)
-                self._coords_into(tmp, planar, feet, foot)
+                self._coords_into(tmp, planar, out, foot)
             fl = self._floors[foot]
             if fl is not None and fl[1] <= tc < fl[3] and feet[0, foot, 2] < fl[0]:
                 feet[0, foot, 2] = fl[0]
@@ -786,17 +779,8 @@ class WalkingReference:
         return out
 
     def _quintic_basis(self, s: float, T: float) -> np.ndarray:
-        """Rows d^i/dt^i (i = 0, 1, 2) of (1, s, ..., s^5), s = (t - t0) / T."""
-        s2 = s * s
-        s3 = s2 * s
-        s4 = s3 * s
-        iT = 1.0 / T
-        iT2 = iT * iT
-        B = self._basis
-        B[0] = (1.0, s, s2, s3, s4, s4 * s)
-        B[1] = (0.0, iT, 2.0 * s * iT, 3.0 * s2 * iT, 4.0 * s3 * iT, 5.0 * s4 * iT)
-        B[2] = (0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
-        return B
+        """Rows d^i/dt^i (i = 0, 1, 2) of (1, s, ..., s^5), s = (t - t0) / T (a scratch buffer)."""
+        return _quintic_basis(s, T, self._basis)
 
     def _swing_coords(self, e: tuple, t: float) -> tuple[np.ndarray, bool]:
         """``(q (3, 6), planar)`` of swing timeline entry ``e`` at ``t``: rows position, rate and second
@@ -830,18 +814,14 @@ class WalkingReference:
         return tmp
 
     @staticmethod
-    def _coords_into(tmp: np.ndarray, planar: bool, feet: np.ndarray, foot: int) -> None:
-        """Write swing coordinates ``tmp`` (3, 6) into the sample's feet block (world angular rates)."""
-        feet[0:3, foot, :] = tmp[:, 0:3]
-        feet[3, foot, :] = tmp[0, 3:6]
+    def _coords_into(tmp: np.ndarray, planar: bool, out: ReferenceSample, foot: int) -> None:
+        """Write swing coordinates ``tmp`` (3, 6) into the sample (world angular rates; not in contact)."""
+        r = tmp.tolist()
         if planar:
-            feet[4:6, foot, 0:2] = 0.0
-            feet[4:6, foot, 2] = tmp[1:3, 5]
+            w, dw = (0.0, 0.0, r[1][5]), (0.0, 0.0, r[2][5])
         else:
-            r = tmp.tolist()
             w, dw = world_rates(r[0][4], r[0][5], r[1][3], r[1][4], r[1][5], r[2][3], r[2][4], r[2][5])
-            feet[4, foot, :] = w
-            feet[5, foot, :] = dw
+        _swing_into(tmp, w, dw, out._feet, out.contact, out.contact_weight, foot)
 
     def sample_many(self, times: Sequence[float]) -> dict[str, np.ndarray]:
         """Arrays of every sample field over ``times`` (for tests, plots and CSV export)."""
@@ -880,3 +860,53 @@ class WalkingReference:
         """``(t_lift_off, t_touchdown, step k)`` of every single support."""
         s = self.schedule
         return [(s.starts[i], s.ends[i], s.step_index[i] - 1) for i in range(s.n_phases) if s.kinds[i] == SS]
+
+
+@kernel
+def _quintic_basis(s, T, B):  # pragma: no cover
+    """:meth:`WalkingReference._quintic_basis` into ``B`` (3, 6); returns ``B``."""
+    s2 = s * s
+    s3 = s2 * s
+    s4 = s3 * s
+    iT = 1.0 / T
+    iT2 = iT * iT
+    B[0, 0], B[0, 1], B[0, 2], B[0, 3], B[0, 4], B[0, 5] = 1.0, s, s2, s3, s4, s4 * s
+    B[1, 0], B[1, 1], B[1, 2], B[1, 3], B[1, 4], B[1, 5] = (
+        0.0, iT, 2.0 * s * iT, 3.0 * s2 * iT, 4.0 * s3 * iT, 5.0 * s4 * iT)
+    B[2, 0], B[2, 1], B[2, 2], B[2, 3], B[2, 4], B[2, 5] = (
+        0.0, 0.0, 2.0 * iT2, 6.0 * s * iT2, 12.0 * s2 * iT2, 20.0 * s3 * iT2)
+    return B
+
+
+@kernel
+def _stance_into(block, t, t_td, t_lo, t_a, feet, contact, weight, foot):  # pragma: no cover
+    """A stance foot's sample: its constant block (pos, 0, 0, rpy, 0, 0) into ``feet[:, foot]``, in
+    contact, with the weight ramping up over ``t_a`` after the touchdown ``t_td`` and down over the
+    ``t_a`` before the lift-off ``t_lo``."""
+    for i in range(6):
+        for k in range(3):
+            feet[i, foot, k] = block[i, k]
+    contact[foot] = True
+    if t_a > 0.0:
+        w = (t - t_td) / t_a
+        w2 = (t_lo - t) / t_a
+        if w2 < w:
+            w = w2
+        weight[foot] = 1.0 if w > 1.0 else (0.0 if w < 0.0 else w)
+    else:
+        weight[foot] = 1.0
+
+
+@kernel
+def _swing_into(q, w, dw, feet, contact, weight, foot):  # pragma: no cover
+    """A swing foot's sample: position and its rates, rpy (from ``q`` (3, 6), rows value, rate,
+    second rate of (x, y, z, roll, pitch, yaw)) and the world angular velocity ``w`` and
+    acceleration ``dw`` into ``feet[:, foot]``; not in contact."""
+    contact[foot] = False
+    weight[foot] = 0.0
+    for k in range(3):
+        for i in range(3):
+            feet[i, foot, k] = q[i, k]
+        feet[3, foot, k] = q[0, 3 + k]
+        feet[4, foot, k] = w[k]
+        feet[5, foot, k] = dw[k]
