@@ -70,7 +70,7 @@ def policy_rate_figures(seconds: float) -> dict[str, float]:
 
 def _vector_env(workers: int, seconds: float, pin: bool) -> gym.vector.AsyncVectorEnv:
     """``workers`` env processes (``AsyncVectorEnv``, forkserver), worker i pinned to core i when
-    ``pin``, reset and warmed up (the first steps of a process load the compiled kernels)."""
+    ``pin``, reset."""
     kw = {"episode_seconds": max(seconds, 2.0)}
     envs = gym.vector.AsyncVectorEnv(
         [EnvFactory(ENV_ID, kw, ignore_sigint=False, core=i if pin else None) for i in range(workers)],
@@ -78,35 +78,81 @@ def _vector_env(workers: int, seconds: float, pin: bool) -> gym.vector.AsyncVect
     )
     envs.reset(seed=0)
     envs.action_space.seed(0)
-    for _ in range(10):
-        envs.step(envs.action_space.sample())
     return envs
 
 
-def all_cores_figures(seconds: float, workers: int, rounds: int = 20, pin: bool = True) -> dict[str, float]:
-    """Random-action steps/s of one env per worker process against one worker, and their ratio.
-
-    Both vector envs are built first and then stepped in alternating blocks of ``seconds / rounds``
-    simulated seconds (each of ``seconds`` in all): the machine's speed drifts by 20-30 % between
-    minutes, so measuring one after the other put that drift into the ratio (1.43-2.01 on 2 cores
-    for the same code); interleaved blocks see the same machine. An idle vector env costs nothing."""
-    envs = {1: _vector_env(1, seconds, pin), workers: _vector_env(workers, seconds, pin)}
-    block = max(1, round(seconds / rounds / toro_gym.WALK_POLICY_DT))
-    wall = dict.fromkeys(envs, 0.0)
+def _sb3_vector_env(workers: int, seconds: float, pin: bool):
+    """``workers`` env processes as training runs them (stable-baselines3's ``SubprocVecEnv``,
+    forkserver, ``train.ppo``'s ``EnvFactory``); None where stable-baselines3 is not installed."""
     try:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+    except ImportError:
+        return None
+    kw = {"episode_seconds": max(seconds, 2.0)}
+    venv = SubprocVecEnv([EnvFactory(ENV_ID, kw, ignore_sigint=False, core=i if pin else None)
+                          for i in range(workers)], start_method="forkserver")
+    venv.reset()
+    return venv
+
+
+def all_cores_figures(seconds: float, workers: int, rounds: int = 20, pin: bool = True) -> dict[str, float]:
+    """Random-action steps/s of one env in this process, and of one worker and one env per worker
+    process (gymnasium's ``AsyncVectorEnv``, and stable-baselines3's ``SubprocVecEnv`` that training
+    uses, where installed), and their ratios.
+
+    All are built first and then stepped in alternating blocks of ``seconds / rounds`` simulated
+    seconds (each of ``seconds`` in all): the machine's speed drifts by 20-30 % between minutes, so
+    measuring one after the other put that drift into the ratios (1.43-2.01 on 2 cores for the same
+    code); interleaved blocks see the same machine. An idle vector env costs nothing."""
+    inproc = gym.make(ENV_ID, episode_seconds=max(seconds, 2.0))
+    inproc.reset(seed=0)
+    inproc.action_space.seed(0)
+    space = inproc.action_space
+    rng = np.random.default_rng(0)
+
+    def step_inproc() -> None:
+        _, _, term, trunc, _ = inproc.step(space.sample())
+        if term or trunc:  # the vector envs reset themselves inside step
+            inproc.reset()
+
+    def stepper(venv, n: int, sb3: bool):
+        if sb3:
+            return lambda: venv.step(rng.uniform(-1.0, 1.0, (n, *space.shape)).astype(np.float32))
+        return lambda: venv.step(venv.action_space.sample())
+
+    venvs = {("gym", w): _vector_env(w, seconds, pin) for w in (1, workers)}
+    for w in (1, workers):
+        sb3 = _sb3_vector_env(w, seconds, pin)
+        if sb3 is not None:
+            venvs[("sb3", w)] = sb3
+    steps_of = {("inproc", 1): step_inproc, **{k: stepper(v, k[1], k[0] == "sb3") for k, v in venvs.items()}}
+    block = max(1, round(seconds / rounds / toro_gym.WALK_POLICY_DT))
+    wall = dict.fromkeys(steps_of, 0.0)
+    try:
+        for fn in steps_of.values():  # warm-up: the first steps of a process load the compiled kernels
+            for _ in range(10):
+                fn()
         for _ in range(rounds):
-            for w, e in envs.items():
+            for key, fn in steps_of.items():
                 t0 = time.perf_counter()
                 for _ in range(block):
-                    e.step(e.action_space.sample())
-                wall[w] += time.perf_counter() - t0
+                    fn()
+                wall[key] += time.perf_counter() - t0
     finally:
-        for e in envs.values():
-            e.close()
-    steps = {w: rounds * block * w / wall[w] for w in envs}
-    return {"env_steps_per_s_all_cores": steps[workers], "env_steps_per_s_1worker": steps[1],
-            "env_scaling_all_cores": steps[workers] / steps[1], "env_workers": float(workers),
-            "env_workers_pinned": float(pin)}
+        inproc.close()
+        for v in venvs.values():
+            v.close()
+    rate = {k: rounds * block * k[1] / wall[k] for k in wall}
+    inp = rate[("inproc", 1)]
+    out = {"env_steps_per_s_inproc_interleaved": inp, "env_workers": float(workers),
+           "env_workers_pinned": float(pin)}
+    for lib, prefix in (("gym", "env"), ("sb3", "env_sb3")):
+        if (lib, 1) in rate:
+            one, all_ = rate[(lib, 1)], rate[(lib, workers)]
+            out.update({f"{prefix}_steps_per_s_1worker": one, f"{prefix}_steps_per_s_all_cores": all_,
+                        f"{prefix}_scaling_all_cores": all_ / one, f"{prefix}_1worker_vs_inproc": one / inp,
+                        f"{prefix}_all_cores_vs_inproc": all_ / inp})
+    return out
 
 
 def _zero_action_episode(task: tuple[str, dict, int]) -> tuple[bool, float, str]:
