@@ -62,6 +62,8 @@ import copy
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -90,7 +92,76 @@ RETARGET_MIN = 0.15
 _MIN_JERK = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
 """r(s) = 10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] at rest (velocity, acceleration) at both ends."""
 
-_STAT, _SWING, _WARPED = 0, 1, 2
+
+
+class _Stance(NamedTuple):
+    """A foot's stationary timeline entry: its pose block (rows position, rate, acceleration, rpy and
+    its rates; only 0 and 3 non-zero) from ``t_touchdown`` to ``t_liftoff``, s."""
+
+    block: np.ndarray
+    t_touchdown: float
+    t_liftoff: float
+
+
+class _SwingPiece(NamedTuple):
+    """A quintic piece of a swing: coefficients ``coef`` (6, 6) of (x, y, z, roll, pitch, yaw) in
+    ``s = (t - t0) / T``; ``planar``: roll and pitch constant; ``step``: whose horizontal corrections
+    (:attr:`WalkingReference._retargets`) apply, None for none."""
+
+    coef: np.ndarray
+    t0: float
+    T: float
+    planar: bool
+    step: int | None
+
+
+class _WarpedSwing(NamedTuple):
+    """A re-timed swing's timeline entry: its pieces and their start times in the swing's own clock
+    (:attr:`WalkingReference._clocks` of ``step``)."""
+
+    starts: list[float]
+    pieces: list[_SwingPiece]
+    step: int
+
+
+class _Retarget(NamedTuple):
+    """A swing's horizontal corrections: start times t_j and (T_j, coefficients (6, 2) in
+    s = (t - t_j) / T_j); each segment is the total correction from t_j on."""
+
+    starts: list[float]
+    segments: list[tuple[float, np.ndarray]]
+
+
+class _Clock(NamedTuple):
+    """A re-timed swing's clock u(t): start times t_j, (T_j, coefficients (6,) of u in s = (t - t_j) /
+    T_j), and the swing's duration ``T`` in its own clock."""
+
+    starts: list[float]
+    segments: list[tuple[float, np.ndarray]]
+    T: float
+
+
+class _Cut(NamedTuple):
+    """A cut-short swing: its own quintic from ``t_cut`` for ``T`` (``coef`` (6, 6) of (x, y, z, roll,
+    pitch, yaw) in s = (t - t_cut) / T), ``planar``, and the swing's duration before the cut."""
+
+    t_cut: float
+    T: float
+    coef: np.ndarray
+    planar: bool
+    T_before: float
+
+
+@dataclass
+class _Floor:
+    """An early landing's floor: the foot's reference height is at least ``z`` from ``t_from`` until
+    ``t_until`` (its next lift-off, or ``t_cut`` where a relocation replaced it)."""
+
+    z: float
+    t_from: float
+    t_cut: float = math.inf
+    t_until: float = math.inf
+
 _MONOTONE_S = np.linspace(0.0, 1.0, 65)
 """Where a swing's new clock is checked to run forward (:meth:`WalkingReference._retime`)."""
 
@@ -227,19 +298,16 @@ class WalkingReference:
                 self._stat_blocks[foot].append(block)
         self._ss = [float(cfg.t_ss)] * n
         self._ds = [float(cfg.t_ds)] * max(n - 1, 0)
-        self._floors: list[list[float] | None] = [None, None]  # per foot: [z, t_from, t_cut, t_until]
-        self._retargets: dict[int, tuple[list[float], list[tuple[float, np.ndarray]]]] = {}
-        """Step k -> its swing's horizontal corrections: start times t_j and (T_j, coefficients (6, 2)
-        in s = (t - t_j) / T_j); each segment is the total correction from t_j on. Times are the
-        swing's own clock (:attr:`_clocks`)."""
-        self._clocks: dict[int, tuple[list[float], list[tuple[float, np.ndarray]], float]] = {}
-        """Step k -> its re-timed swing's clock u(t) (:meth:`_retime`): start times t_j, (T_j, coefficients
-        (6,) of u in s = (t - t_j) / T_j), and the swing's duration in its own clock. u = t before the
-        first t_j; the swing's pieces and corrections are functions of u."""
-        self._cuts: dict[int, tuple[float, float, np.ndarray, bool, float]] = {}
-        """Step k -> its cut-short swing (:meth:`cut_swing`): (t_cut, duration, coefficients (6, 6) of
-        (x, y, z, roll, pitch, yaw) in s = (t - t_cut) / duration, planar, the swing's duration before
-        the cut)."""
+        self._floors: list[_Floor | None] = [None, None]
+        """Per foot: its early landing's floor (:meth:`land_early`), or None."""
+        self._retargets: dict[int, _Retarget] = {}
+        """Step k -> its swing's horizontal corrections (:meth:`_retarget`). Times are the swing's own
+        clock (:attr:`_clocks`)."""
+        self._clocks: dict[int, _Clock] = {}
+        """Step k -> its re-timed swing's clock u(t) (:meth:`_retime`); u = t before the first t_j; the
+        swing's pieces and corrections are functions of u."""
+        self._cuts: dict[int, _Cut] = {}
+        """Step k -> its cut-short swing (:meth:`cut_swing`)."""
         self._set_schedule()
         self._dcm, _ = self._solve_tail(0.0, x0, x0, x0, 0.5 * cfg.t_init)
         self.anchor_waypoint = np.zeros(3)
@@ -327,43 +395,43 @@ class WalkingReference:
         until its stance is relocated, whichever comes first."""
         fl = self._floors[foot]
         if fl is not None:
-            lift = next((lo for lo, _, _ in self.schedule.swings[foot] if lo > fl[1]), math.inf)
-            fl[3] = min(fl[2], lift)
+            lift = next((lo for lo, _, _ in self.schedule.swings[foot] if lo > fl.t_from), math.inf)
+            fl.t_until = min(fl.t_cut, lift)
 
-    def _foot_timeline(self, foot: int) -> tuple[list[float], list[tuple]]:
+    def _foot_timeline(self, foot: int) -> tuple[list[float], list[_Stance | _SwingPiece | _WarpedSwing]]:
         """Pieces of one foot: stationary (contact) and swing (up, down), with start times."""
         blocks = self._stat_blocks[foot]
         starts: list[float] = [-math.inf]
-        entries: list[tuple] = []
+        entries: list[_Stance | _SwingPiece | _WarpedSwing] = []
         t_td = -math.inf
         for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
-            entries.append((_STAT, blocks[n], t_td, lo))
+            entries.append(_Stance(blocks[n], t_td, lo))
             sw = self._swings[k]
             clock, cut = self._clocks.get(k), self._cuts.get(k)
             if clock is not None:
-                T = clock[2]
+                T = clock.T
             else:  # a cut swing's pieces keep the duration they had before the cut
-                T = td - lo if cut is None else cut[4]
+                T = td - lo if cut is None else cut.T_before
             t_p = lo
             p_starts: list[float] = []
-            pieces: list[tuple] = []
+            pieces: list[_SwingPiece] = []
             for piece, w in zip(sw.pieces, sw.fractions):
                 p_starts.append(t_p)
-                pieces.append((_SWING, piece, t_p, w * T, sw.planar_rotation, k))
+                pieces.append(_SwingPiece(piece, t_p, w * T, sw.planar_rotation, k))
                 t_p += w * T
             if clock is None:
-                keep = [i for i, t_p in enumerate(p_starts) if cut is None or t_p < cut[0]]
+                keep = [i for i, t_p in enumerate(p_starts) if cut is None or t_p < cut.t_cut]
                 starts += [p_starts[i] for i in keep]
                 entries += [pieces[i] for i in keep]
             else:  # one entry: the pieces are found by the swing's clock, not by t
                 starts.append(lo)
-                entries.append((_WARPED, p_starts, pieces, k))
+                entries.append(_WarpedSwing(p_starts, pieces, k))
             if cut is not None:  # its own quintic from t_cut on, no retarget corrections (k = None)
-                starts.append(cut[0])
-                entries.append((_SWING, cut[2], cut[0], cut[1], cut[3], None))
+                starts.append(cut.t_cut)
+                entries.append(_SwingPiece(cut.coef, cut.t_cut, cut.T, cut.planar, None))
             starts.append(td)
             t_td = td
-        entries.append((_STAT, blocks[-1], t_td, math.inf))
+        entries.append(_Stance(blocks[-1], t_td, math.inf))
         return starts, entries
 
     def _nominal_knots(self) -> tuple[np.ndarray, np.ndarray]:
@@ -550,14 +618,14 @@ class WalkingReference:
         u_now, rate, T = t_now, 1.0, td - lo
         if k in self._clocks:  # a re-timed swing: the correction lives in its own clock
             u_now, rate, _ = self._clock(k, t_now)
-            T = self._clocks[k][2]
+            T = self._clocks[k].T
         t_end = lo + cfg.swing_horizontal_end * T
         t_j = max(u_now, lo + cfg.swing_horizontal_start * T)
         T_j = t_end - t_j
         if T_j < RETARGET_MIN * rate:
             return False
         coef = np.outer(_MIN_JERK, delta)
-        starts, segments = self._retargets.setdefault(k, ([], []))
+        starts, segments = self._retargets.setdefault(k, _Retarget([], []))
         if starts:  # the correction so far, rewritten in the new segment's s: s_i = alpha + beta s
             T_i, c_i = segments[-1]
             alpha, beta = (t_j - starts[-1]) / T_i, T_j / T_i
@@ -580,14 +648,14 @@ class WalkingReference:
         if clock is None:
             u0, u1, u2, T = t_now, 1.0, 0.0, td - lo
         else:
-            (u0, u1, u2), T = self._clock(k, t_now), clock[2]
+            (u0, u1, u2), T = self._clock(k, t_now), clock.T
         T_j = td_new - t_now
         u_end = lo + T
         coef = quintic_coefficients(u0, u1 * T_j, u2 * T_j**2, u_end, u_end - u0, 0.0, 1.0)
         rate = np.polyval(np.arange(5, 0, -1) * coef[:0:-1], _MONOTONE_S)
         if not np.all(rate > 0.0):
             return False
-        starts, segments, _ = self._clocks.setdefault(k, ([], [], T))
+        starts, segments, _ = self._clocks.setdefault(k, _Clock([], [], T))
         starts.append(t_now)
         segments.append((T_j, coef))
         return True
@@ -651,8 +719,8 @@ class WalkingReference:
         p = step.pose
         pose = FootPose(float(xy[0]), float(xy[1]), p.z, p.roll, p.pitch, p.yaw)
         coef = quintic_coefficients(q[0], q[1] * T, q[2] * T**2, pose.as_vector(), 0.0, 0.0, 1.0)
-        self._cuts[k] = (float(t_now), T, coef, planar and bool(np.all(q[1:, 3:5] == 0.0)),
-                         sched.ends[1 + 2 * k] - lo)
+        self._cuts[k] = _Cut(float(t_now), T, coef, planar and bool(np.all(q[1:, 3:5] == 0.0)),
+                             sched.ends[1 + 2 * k] - lo)
         steps = list(self.plan.steps)
         steps[k] = Footstep(f, pose)
         n = sum(1 for s_ in steps[: k + 1] if s_.foot == f)  # this stance's index among the foot's
@@ -701,11 +769,13 @@ class WalkingReference:
         nothing) if ``foot`` has no swing left or is swinging at ``t_now``."""
         swings = self.schedule.swings[foot]
         n = sum(1 for _, td, _ in swings if td <= t_now)
-        if n >= len(swings) or swings[n][0] <= t_now:
+        if n >= len(swings):
             return False
-        k = swings[n][2]
-        if self._floors[foot] is not None and self._floors[foot][1] <= t_now:
-            self._floors[foot][2] = t_now  # the measured pose replaces the early landing's floor
+        lo, _, k = swings[n]
+        if lo <= t_now:
+            return False
+        if self._floors[foot] is not None and self._floors[foot].t_from <= t_now:
+            self._floors[foot].t_cut = t_now  # the measured pose replaces the early landing's floor
             self._set_floor_end(foot)
         block = self._stat_blocks[foot][n]
         block[0] = pose.pos
@@ -730,7 +800,7 @@ class WalkingReference:
         swinging = any(lo <= t_now < td for lo, td, _ in self.schedule.swings[foot])
         if not swinging or self.landed_early(foot, t_now):
             return False
-        self._floors[foot] = [float(z), float(t_now), math.inf, math.inf]
+        self._floors[foot] = _Floor(float(z), float(t_now))
         self._set_floor_end(foot)
         self.revision += 1
         return True
@@ -738,7 +808,7 @@ class WalkingReference:
     def landed_early(self, foot: int, t: float) -> bool:
         """Whether an early landing's floor applies to ``foot`` at ``t``."""
         fl = self._floors[foot]
-        return fl is not None and fl[1] <= t < fl[3]
+        return fl is not None and fl.t_from <= t < fl.t_until
 
     # ------------------------------------------------------------------ sampling
     def sample(self, t: float, out: ReferenceSample | None = None) -> ReferenceSample:
@@ -766,14 +836,15 @@ class WalkingReference:
         for foot in (LEFT, RIGHT):
             fstarts, entries = self._feet_tl[foot]
             e = entries[bisect_right(fstarts, tc) - 1]
-            if e[0] == _STAT:
-                _stance_into(e[1], tc, e[2], e[3], t_a, feet, out.contact, out.contact_weight, foot)
+            if isinstance(e, _Stance):
+                _stance_into(e.block, tc, e.t_touchdown, e.t_liftoff, t_a, feet, out.contact,
+                             out.contact_weight, foot)
             else:
                 tmp, planar = self._swing_coords(e, tc)
                 self._coords_into(tmp, planar, out, foot)
             fl = self._floors[foot]
-            if fl is not None and fl[1] <= tc < fl[3] and feet[0, foot, 2] < fl[0]:
-                feet[0, foot, 2] = fl[0]
+            if fl is not None and fl.t_from <= tc < fl.t_until and feet[0, foot, 2] < fl.z:
+                feet[0, foot, 2] = fl.z
                 feet[1, foot, 2] = 0.0
                 feet[2, foot, 2] = 0.0
         return out
@@ -782,29 +853,29 @@ class WalkingReference:
         """Rows d^i/dt^i (i = 0, 1, 2) of (1, s, ..., s^5), s = (t - t0) / T (a scratch buffer)."""
         return _quintic_basis(s, T, self._basis)
 
-    def _swing_coords(self, e: tuple, t: float) -> tuple[np.ndarray, bool]:
+    def _swing_coords(self, e: _SwingPiece | _WarpedSwing, t: float) -> tuple[np.ndarray, bool]:
         """``(q (3, 6), planar)`` of swing timeline entry ``e`` at ``t``: rows position, rate and second
         rate of (x, y, z, roll, pitch, yaw) (a scratch buffer), and whether roll and pitch are constant.
         A re-timed swing's pieces are evaluated at its clock ``u(t)``, with the chain rule."""
-        if e[0] == _SWING:
-            return self._piece_coords(e, t), e[4]
-        u, du, ddu = self._clock(e[3], t)
-        piece = e[2][max(0, bisect_right(e[1], u) - 1)]
-        return self._piece_coords(piece, u, du, ddu), piece[4]
+        if isinstance(e, _SwingPiece):
+            return self._piece_coords(e, t), e.planar
+        u, du, ddu = self._clock(e.step, t)
+        piece = e.pieces[max(0, bisect_right(e.starts, u) - 1)]
+        return self._piece_coords(piece, u, du, ddu), piece.planar
 
-    def _piece_coords(self, e: tuple, t: float, du: float = 1.0, ddu: float = 0.0) -> np.ndarray:
+    def _piece_coords(self, e: _SwingPiece, t: float, du: float = 1.0, ddu: float = 0.0) -> np.ndarray:
         """Swing piece ``e`` at ``t`` in the swing's clock; ``du``, ``ddu``: that clock's rate and
         acceleration (chain rule; 1 and 0 for a swing that was not re-timed)."""
-        _, A, t0, T, planar, k = e
+        A, t0, T, _, k = e
         s = (t - t0) / T
         B = self._quintic_basis(1.0 if s > 1.0 else s, T)
         tmp = self._tmp
         np.dot(B, A, out=tmp)
         fixes = self._retargets.get(k)
-        if fixes is not None and t >= fixes[0][0]:
-            i = bisect_right(fixes[0], t) - 1
-            T_j, coef = fixes[1][i]
-            s = (t - fixes[0][i]) / T_j
+        if fixes is not None and t >= fixes.starts[0]:
+            i = bisect_right(fixes.starts, t) - 1
+            T_j, coef = fixes.segments[i]
+            s = (t - fixes.starts[i]) / T_j
             np.dot(self._quintic_basis(1.0 if s > 1.0 else s, T_j), coef, out=self._fix)
             tmp[:, 0:2] += self._fix
         if du != 1.0 or ddu != 0.0:
