@@ -208,8 +208,3 @@ class LoopState:
     R_torso = _derived("_R_torso", "(3, 3) the torso's orientation (the kinematics at the measured state).")
     omega_torso = _derived("_omega_torso", "(3,) the torso's angular velocity, rad/s.")
     joint_axes = _derived("_axes", "(nj, 3) every joint's axis (the kinematics at the measured state).")
-
-    @property
-    def torso_tilt_rad(self) -> float:
-        """Angle between the torso's z axis and the world's, rad."""
-        return math.acos(min(1.0, max(-1.0, float(self.R_torso[2, 2]))))
