@@ -95,9 +95,10 @@ def _live(owner: str, attr: str, doc: str) -> property:
     return property(lambda self: getattr(getattr(self, owner), attr), doc=doc)
 
 
-def _derived(name: str, doc: str) -> property:
-    """A read-only view of the derived array ``self.<name>``, computed at most once per tick."""
-    return property(lambda self: _readonly(getattr(self._refresh(), name)), doc=doc)
+def _derived(group: str, name: str, doc: str) -> property:
+    """A read-only view of the derived array ``name`` of ``group`` (``"sums"``: cheap arithmetic on the
+    stages' outputs; ``"kinematics"``: read from pinocchio), computed at most once per tick."""
+    return property(lambda self: self._refresh(group)[name], doc=doc)
 
 
 class LoopState:
@@ -137,7 +138,6 @@ class LoopState:
         self._wbc_out = wbc.out
         self._qp = wbc.qp
         self._reference = loop.reference
-        self._tick_cached = -1
         m = loop.model
         self.joint_names: tuple[str, ...] = tuple(loop.joint_names)
         self.joint_range = _readonly(np.array([m.jnt_range[m.joint(n).id] for n in self.joint_names]))
@@ -173,6 +173,12 @@ class LoopState:
         self._R_torso = np.eye(3)
         self._omega_torso = np.zeros(3)
         self._axes = np.zeros((len(self.joint_names), 3))
+        self._views = {
+            "sums": {"dcm": _readonly(self._dcm), "contact": _readonly(self._contact)},
+            "kinematics": {"R_torso": _readonly(self._R_torso), "omega_torso": _readonly(self._omega_torso),
+                           "axes": _readonly(self._axes)},
+        }
+        self._tick_of = dict.fromkeys(self._views, -1)  # the tick each group was last computed for
         self._torso_joint = loop.pin_model.getJointId("torso_yaw")
         self._axis_cols = 6 + np.arange(len(self.joint_names))
 
@@ -189,22 +195,28 @@ class LoopState:
         """The plan is in single support."""
         return bool(self._reference.schedule.kinds[self.plan.phase_index] == SS)
 
-    def _refresh(self) -> LoopState:
-        """Compute the derived quantities, once per tick."""
-        if self._tick_cached != self._loop.tick_count:
+    def _refresh(self, group: str) -> dict[str, np.ndarray]:
+        """The read-only views of ``group``, computed first if this tick has not yet."""
+        tick = self._loop.tick_count
+        if self._tick_of[group] != tick:
             dyn = self._dyn
-            np.multiply(dyn.xd_c, self.b, out=self._dcm)
-            self._dcm += dyn.x_c
-            np.greater(self.wrench[:, 2], CONTACT_FZ, out=self._contact)
-            data = dyn.data
-            self._R_torso[:] = data.oMi[self._torso_joint].rotation
-            np.dot(self._R_torso, data.v[self._torso_joint].angular, out=self._omega_torso)
-            self._axes[:] = data.J[3:6, self._axis_cols].T
-            self._tick_cached = self._loop.tick_count
-        return self
+            if group == "sums":
+                np.multiply(dyn.xd_c, self.b, out=self._dcm)
+                self._dcm += dyn.x_c
+                np.greater(self.wrench[:, 2], CONTACT_FZ, out=self._contact)
+            else:
+                data = dyn.data
+                self._R_torso[:] = data.oMi[self._torso_joint].rotation
+                np.dot(self._R_torso, data.v[self._torso_joint].angular, out=self._omega_torso)
+                self._axes[:] = data.J[3:6, self._axis_cols].T
+            self._tick_of[group] = tick
+        return self._views[group]
 
-    dcm = _derived("_dcm", "``xi = x_c + b xdot_c`` (paper eq. (1)), m.")
-    contact_measured = _derived("_contact", "(2,) bool: the sole's F/T normal force is above ``CONTACT_FZ``.")
-    R_torso = _derived("_R_torso", "(3, 3) the torso's orientation (the kinematics at the measured state).")
-    omega_torso = _derived("_omega_torso", "(3,) the torso's angular velocity, rad/s.")
-    joint_axes = _derived("_axes", "(nj, 3) every joint's axis (the kinematics at the measured state).")
+    dcm = _derived("sums", "dcm", "``xi = x_c + b xdot_c`` (paper eq. (1)), m.")
+    contact_measured = _derived("sums", "contact",
+                                "(2,) bool: the sole's F/T normal force is above ``CONTACT_FZ``.")
+    R_torso = _derived("kinematics", "R_torso",
+                       "(3, 3) the torso's orientation (the kinematics at the measured state).")
+    omega_torso = _derived("kinematics", "omega_torso", "(3,) the torso's angular velocity, rad/s.")
+    joint_axes = _derived("kinematics", "axes",
+                          "(nj, 3) every joint's axis (the kinematics at the measured state).")
