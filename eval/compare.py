@@ -1,21 +1,29 @@
-"""Baseline (zero residual) vs a trained residual policy on the same seeds of every terrain.
+"""The baseline (zero residual), the hand rules alone and a trained residual policy on the same seeds.
 
     python -m eval.compare --policy runs/ppo/model.zip --episodes 20 --json out/compare.json --report out/cmp
+    python -m eval.compare --kinds baseline rules policy --policy P --terrains mixed --episodes 300 \
+        --seeds-from 50000 --json out/mixed.json
 
 Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id's default challenge
 settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
-``reset(seed=seeds_from + i)`` for both the baseline (action 0) and the policy (deterministic actions
+``reset(seed=seeds_from + i)`` for every kind: ``baseline`` (action 0: the paper's controller),
+``rules`` (the hand rules of ``toro_gym.rules`` alone at their default gains, no learned part: the
+arm reflex at gain 1 and DCM stepping at K = 1 with foothold ranges 0.2 / 0.06 m, ``RULES_ENV_KWARGS``,
+every other component 0) and ``policy`` (deterministic actions
 of the model at ``--policy``, observations normalized by the VecNormalize statistics beside it, in
 eval mode). The env arguments that define actions and observations (``train.ppo.POLICY_ENV_KWARGS``:
 policy_dt, the residual ranges, the arm reflex and DCM stepping flags) are the training run's, read from
 its config.json. Episodes run in ``--workers``
 processes; the result depends only on the seeds, not on the worker count.
 
-The JSON is ``{terrain: {"baseline": {...}, "policy": {...}}}`` with ``fall_rate``, ``fall_rate_ci95``
+The JSON is ``{terrain: {"baseline": {...}, "rules": {...}, "policy": {...}, "paired": {...}}}`` (the
+kinds run) with ``fall_rate``, ``fall_rate_ci95``
 (Wilson), ``distance_m_mean``, ``dcm_err_mean_mm`` [x, y], ``com_err_mean_mm`` [x, y],
 ``tau_max_jump_Nm_mean``, ``energy_J_mean``, ``episodes`` and, per episode, ``per_episode``; with both
 controllers run, each controller's ``distance_matched`` holds its falls on the stretch of the
-course both walked (:func:`distance_matched`); the resolved arguments go beside it
+course both walked (:func:`distance_matched`); ``paired`` holds, for each pair of kinds run
+(``"baseline_vs_policy"``...), the seed-by-seed counts and McNemar's exact test (:func:`paired`); the
+resolved arguments go beside it
 (``<json>.config.json``). ``--report DIR`` writes ``report.md``, ``fall_rate.png``, ``distance.png`` and
 a video of one policy episode on the mixed course.
 """
@@ -35,7 +43,11 @@ from eval._io import map_episodes, single_threaded_blas
 from toro_gym import WALK_POLICY_DT, WALK_TERRAINS, env_id
 from toro_gym.constants import GRAVITY, TOTAL_MASS
 
-KINDS = ("baseline", "policy")
+KINDS = ("baseline", "rules", "policy")
+RULES_ENV_KWARGS = {"arm_reflex": True, "arm_range": 1.0, "dcm_stepping": True, "dcm_step_range": 1.0,
+                    "step_range_x": 0.2, "step_range_y": 0.06}
+"""The ``rules`` kind's env arguments; its action is 1 on ``arm`` and ``step_gain`` (both gains 1), 0
+elsewhere."""
 VIDEO_TERRAIN = "mixed"
 VIDEO_FPS = 25
 VIDEO_SIZE = (480, 360)
@@ -75,9 +87,58 @@ def _policy(path: str):
     return _POLICY
 
 
+def mcnemar_p(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value of ``b`` and ``c`` discordant pairs: the binomial test of
+    ``min(b, c)`` successes in ``b + c`` trials at 1/2 (1 without discordant pairs)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
+    """Seed-by-seed falls of two kinds on the same seeds: ``both_fell``, ``only_a_fell``, ``only_b_fell``,
+    ``neither_fell``, the fall-rate difference ``b - a`` with its 95 % Wald interval for paired
+    proportions, and McNemar's exact ``mcnemar_p``."""
+    if [e["seed"] for e in a] != [e["seed"] for e in b]:
+        raise ValueError("paired: the two kinds' episodes must have the same seeds")
+    fa = [bool(e["fell"]) for e in a]
+    fb = [bool(e["fell"]) for e in b]
+    n = len(fa)
+    both = sum(x and y for x, y in zip(fa, fb))
+    only_a = sum(fa) - both
+    only_b = sum(fb) - both
+    diff = (only_b - only_a) / n if n else 0.0
+    se = math.sqrt(max(0.0, (only_a + only_b) / n - diff * diff) / n) if n else 0.0
+    return {"episodes": n, "both_fell": both, "only_a_fell": only_a, "only_b_fell": only_b,
+            "neither_fell": n - both - only_a - only_b, "fall_rate_diff": diff,
+            "fall_rate_diff_ci95": [diff - Z95 * se, diff + Z95 * se], "mcnemar_p": mcnemar_p(only_a, only_b)}
+
+
+def kind_action(kind: str, env) -> np.ndarray | None:
+    """The constant action of ``kind`` (``baseline``: 0; ``rules``: 1 on ``arm`` and ``step_gain``), None
+    for ``policy``."""
+    if kind == "policy":
+        return None
+    a = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    if kind == "rules":
+        names = env.unwrapped.action_names
+        a[names.index("arm")] = 1.0
+        a[names.index("step_gain")] = 1.0
+    return a
+
+
+def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env arguments of ``kind``: the policy run's for ``policy`` and ``baseline`` (the baseline's
+    zero action is the paper's controller whatever the ranges), ``RULES_ENV_KWARGS`` for ``rules``."""
+    return dict(RULES_ENV_KWARGS) if kind == "rules" else dict(policy_kwargs)
+
+
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
-    """One episode: ``task`` has terrain, seed, kind ('baseline' or 'policy'), policy (path),
-    env_kwargs, seconds (None = the env's default) and video (a path or None). Returns its metrics."""
+    """One episode: ``task`` has terrain, seed, kind (``KINDS``), policy (path), env_kwargs, seconds
+    (None = the env's default) and video (a path or None). Returns its metrics."""
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
@@ -92,14 +153,14 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1])
     env = gym.make(env_id(task["terrain"]), record=True, w_energy=1.0, **make_kwargs(kw))
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
-    zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    constant = kind_action(task["kind"], env)
     frame_every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
     frames = []
     obs, info = env.reset(seed=task["seed"])
     ret, energy_J, steps = 0.0, 0.0, 0
     done = False
     while not done:
-        action = zero if policy is None else policy.act(obs)
+        action = constant if policy is None else policy.act(obs)
         obs, reward, terminated, truncated, info = env.step(action)
         ret += reward
         energy_J -= info["reward_energy"] * TOTAL_MASS * GRAVITY
@@ -180,25 +241,30 @@ def distance_matched(baseline: list[dict[str, Any]], policy: list[dict[str, Any]
     return out
 
 
-def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[str, ...] = WALK_TERRAINS,
-            seconds: float | None = None, workers: int = 2, video: Path | None = None,
-            env_overrides: dict[str, Any] | None = None, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
-    """Run the baseline and the policy on ``episodes`` seeds per terrain; returns the JSON dict.
-    ``video``: where to write the video of the policy's first mixed-course episode (None = none).
-    ``env_overrides``: env arguments replacing the training run's (an ablation: ``timing_range=0``
-    switches the policy's timing residuals off); ``kinds``: which controllers to run."""
+def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
+            terrains: tuple[str, ...] = WALK_TERRAINS, seconds: float | None = None, workers: int = 2,
+            video: Path | None = None,
+            env_overrides: dict[str, Any] | None = None, kinds: tuple[str, ...] = ("baseline", "policy"),
+            ) -> dict[str, Any]:
+    """Run ``kinds`` on ``episodes`` seeds per terrain; returns the JSON dict. ``policy``: the model
+    (None when ``policy`` is not among the kinds). ``video``: where to write the video of the policy's
+    first mixed-course episode (None = none). ``env_overrides``: env arguments replacing the training
+    run's (an ablation: ``timing_range=0`` switches the policy's timing residuals off)."""
     from train.ppo import policy_env_kwargs
 
-    env_kwargs = {**policy_env_kwargs(policy), **(env_overrides or {})}
+    if "policy" in kinds and policy is None:
+        raise ValueError("compare: the kind 'policy' needs a policy path")
+    env_kwargs = {**(policy_env_kwargs(policy) if policy is not None else {}), **(env_overrides or {})}
     seeds = list(range(seeds_from, seeds_from + episodes))
-    tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), env_kwargs=env_kwargs, seconds=seconds,
-                  video=None) for t in terrains for k in kinds for s in seeds]
+    tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), env_kwargs=kind_env_kwargs(k, env_kwargs),
+                  seconds=seconds, video=None) for t in terrains for k in kinds for s in seeds]
     if video is not None:
         first = next((x for x in tasks if x["terrain"] == VIDEO_TERRAIN and x["kind"] == "policy"), None)
         if first is not None:
             first["video"] = str(video)
         else:  # an extra episode, not counted
-            extra = dict(terrain=VIDEO_TERRAIN, kind="policy", seed=seeds_from, video=str(video))
+            extra = dict(terrain=VIDEO_TERRAIN, kind="policy", seed=seeds_from, video=str(video),
+                         env_kwargs=env_kwargs)
             tasks.append({**tasks[0], **extra})
     results: list[dict | None] = [None] * len(tasks)
     order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
@@ -210,9 +276,12 @@ def compare(policy: Path, episodes: int, seeds_from: int = 0, terrains: tuple[st
         for k in kinds:
             eps = [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
             out[t][k] = summarize(eps)
-        if all(k in out[t] for k in KINDS):
+        ran = [k for k in KINDS if k in out[t]]
+        out[t]["paired"] = {f"{a}_vs_{b}": paired(out[t][a]["per_episode"], out[t][b]["per_episode"])
+                            for i, a in enumerate(ran) for b in ran[i + 1:]}
+        if "baseline" in out[t] and "policy" in out[t]:
             dm = distance_matched(out[t]["baseline"]["per_episode"], out[t]["policy"]["per_episode"])
-            for k in KINDS:
+            for k in ("baseline", "policy"):
                 out[t][k]["distance_matched"] = {
                     **dm[k], "tolerance_m": dm["tolerance_m"], "both_fell": dm["both_fell"],
                     "only_this_fell": dm[f"{k}_only_fell"],
@@ -240,13 +309,15 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
 
     folder.mkdir(parents=True, exist_ok=True)
     terrains = list(result)
+    kinds = [k for k in KINDS if k in result[terrains[0]]]
     x = np.arange(len(terrains))
-    colors = {"baseline": "tab:gray", "policy": "tab:blue"}
+    colors = {"baseline": "tab:gray", "rules": "tab:orange", "policy": "tab:blue"}
+    width = 0.8 / len(kinds)
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    for j, k in enumerate(KINDS):
+    for j, k in enumerate(kinds):
         rate = np.array([result[t][k]["fall_rate"] for t in terrains])
         ci = np.array([result[t][k]["fall_rate_ci95"] for t in terrains])
-        ax.bar(x + (j - 0.5) * 0.38, rate, 0.38, color=colors[k], label=k,
+        ax.bar(x + (j - (len(kinds) - 1) / 2) * width, rate, width, color=colors[k], label=k,
                yerr=np.vstack([rate - ci[:, 0], ci[:, 1] - rate]), capsize=3)
     ax.set_xticks(x, terrains)
     ax.set_ylim(0, 1.05)
@@ -259,10 +330,10 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    for j, k in enumerate(KINDS):
-        off = (j - 0.5) * 0.38
+    for j, k in enumerate(kinds):
+        off = (j - (len(kinds) - 1) / 2) * width
         mean = [result[t][k]["distance_m_mean"] for t in terrains]
-        ax.bar(x + off, mean, 0.38, color=colors[k], alpha=0.8, label=k)
+        ax.bar(x + off, mean, width, color=colors[k], alpha=0.8, label=k)
         for i, t in enumerate(terrains):
             d = [e["distance_m"] for e in result[t][k]["per_episode"]]
             ax.plot(np.full(len(d), x[i] + off), d, "k.", ms=4)
@@ -276,7 +347,7 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
     plt.close(fig)
 
     lines = [
-        "# Residual policy vs baseline", "",
+        f"# {' vs '.join(kinds)}", "",
         f"Policy `{meta['policy']}`; seeds {meta['seeds'][0]}..{meta['seeds'][-1]} per terrain "
         f"({meta['episodes']} episodes); episode length "
         f"{meta['seconds'] if meta['seconds'] is not None else 'the env default'} s; env arguments "
@@ -286,7 +357,7 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
         "|---|---|---|---|---|---|---|---|",
     ]
     for t in terrains:
-        for k in KINDS:
+        for k in kinds:
             r = result[t][k]
             lo, hi = r["fall_rate_ci95"]
             lines.append(
@@ -294,7 +365,17 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
                 f"| {_fmt_pair(r['dcm_err_mean_mm'])} | {_fmt_pair(r['com_err_mean_mm'])} "
                 f"| {r['tau_max_jump_Nm_mean']:.1f} | {r['energy_J_mean']:.0f} |"
             )
-    matched = [t for t in terrains if all("distance_matched" in result[t].get(k, {}) for k in KINDS)]
+    lines += ["", "Paired on the seeds (McNemar's exact test on the episodes where only one fell):", "",
+              "| terrain | pair | both fell | only the first | only the second | fall-rate change [95 % CI] "
+              "| McNemar p |", "|---|---|---|---|---|---|---|"]
+    for t in terrains:
+        for pair, r in result[t]["paired"].items():
+            lo, hi = r["fall_rate_diff_ci95"]
+            lines.append(f"| {t} | {pair.replace('_vs_', ' vs ')} | {r['both_fell']} | {r['only_a_fell']} "
+                         f"| {r['only_b_fell']} | {r['fall_rate_diff']:+.3f} [{lo:+.3f}, {hi:+.3f}] "
+                         f"| {r['mcnemar_p']:.3g} |")
+    pair_kinds = ("baseline", "policy")
+    matched = [t for t in terrains if all("distance_matched" in result[t].get(k, {}) for k in pair_kinds)]
     if matched:
         lines += ["", "Falls on the stretch both controllers walked (seed by seed; a fall counts when it "
                   f"came no more than {MATCH_TOLERANCE_M} m beyond where the other's episode ended): a "
@@ -303,13 +384,13 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
                   "| policy only |",
                   "|---|---|---|---|---|---|"]
         for t in matched:
-            dm = {k: result[t][k]["distance_matched"] for k in KINDS}
+            dm = {k: result[t][k]["distance_matched"] for k in pair_kinds}
             cells = [f"{dm[k]['fall_rate']:.2f} [{dm[k]['fall_rate_ci95'][0]:.2f}, "
-                     f"{dm[k]['fall_rate_ci95'][1]:.2f}]" for k in KINDS]
+                     f"{dm[k]['fall_rate_ci95'][1]:.2f}]" for k in pair_kinds]
             lines.append(f"| {t} | {cells[0]} | {cells[1]} | {dm['baseline']['both_fell']} "
                          f"| {dm['baseline']['only_this_fell']} | {dm['policy']['only_this_fell']} |")
     repeated = [t for t in terrains if meta["episodes"] > 1 and all(
-        _same_episodes(result[t][k]["per_episode"]) for k in KINDS)]
+        _same_episodes(result[t][k]["per_episode"]) for k in kinds)]
     if repeated:
         lines += ["", f"On {', '.join(repeated)} every seed gave the same episode (no randomization on that "
                   "id): its fall rate is one outcome repeated, not a sample of independent episodes."]
@@ -325,8 +406,9 @@ def write_report(result: dict[str, Any], folder: Path, meta: dict[str, Any], vid
 # ---------------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m eval.compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--policy", type=Path, required=True,
-                   help="model zip of train.ppo (or rl_zoo3); its VecNormalize statistics beside it")
+    p.add_argument("--policy", type=Path, default=None,
+                   help="model zip of train.ppo (or rl_zoo3); its VecNormalize statistics beside it (needed "
+                   "for the kind 'policy')")
     p.add_argument("--episodes", type=int, required=True, help="episodes (seeds) per terrain and controller")
     p.add_argument("--seeds-from", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--terrains", nargs="+", default=list(WALK_TERRAINS), choices=WALK_TERRAINS,
@@ -341,8 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="env arguments replacing the training run's, for an ablation: "
                    "'{\"timing_range\": 0}' = weights-only residuals, "
                    "'{\"weight_decades\": 0}' = timing-only")
-    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS,
-                   help="controllers to run (default: both; --report needs both)")
+    p.add_argument("--kinds", nargs="+", default=["baseline", "policy"], choices=KINDS,
+                   help="controllers to run (default: baseline policy); 'rules' = the hand rules alone")
     return p
 
 
@@ -357,24 +439,28 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--seconds {args.seconds}: must be in (0, 3600]")
     from train.ppo import find_vecnormalize, policy_env_kwargs
 
-    if not args.policy.is_file():
-        raise SystemExit(f"--policy {args.policy}: no such file")
-    if find_vecnormalize(args.policy) is None:
-        raise SystemExit(f"--policy {args.policy}: no VecNormalize statistics beside it (docs/training.md)")
-    terrains = tuple(dict.fromkeys(args.terrains))
     kinds = tuple(k for k in KINDS if k in args.kinds)
-    if args.report is not None and kinds != KINDS:
-        raise SystemExit(f"--report needs both --kinds {' '.join(KINDS)}")
+    if "policy" in kinds:
+        if args.policy is None:
+            raise SystemExit("--kinds policy needs --policy PATH")
+        if not args.policy.is_file():
+            raise SystemExit(f"--policy {args.policy}: no such file")
+        if find_vecnormalize(args.policy) is None:
+            raise SystemExit(f"--policy {args.policy}: no VecNormalize statistics beside it "
+                             "(docs/training.md)")
+    terrains = tuple(dict.fromkeys(args.terrains))
     if not isinstance(args.env_kwargs, dict):
         raise SystemExit(f"--env-kwargs {args.env_kwargs!r}: must be a JSON object")
-    video = args.report / f"{VIDEO_TERRAIN}_policy" if args.report and not args.no_video else None
+    with_video = args.report is not None and not args.no_video and "policy" in kinds
+    video = args.report / f"{VIDEO_TERRAIN}_policy" if with_video else None
     result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers, video,
                      args.env_kwargs, kinds)
     meta = {
         "policy": str(args.policy), "episodes": args.episodes, "seeds_from": args.seeds_from,
         "seeds": list(range(args.seeds_from, args.seeds_from + args.episodes)), "terrains": list(terrains),
         "seconds": args.seconds, "workers": args.workers, "env_ids": {t: env_id(t) for t in terrains},
-        "env_kwargs": {**policy_env_kwargs(args.policy), **args.env_kwargs}, "env_overrides": args.env_kwargs,
+        "env_kwargs": {**(policy_env_kwargs(args.policy) if args.policy else {}), **args.env_kwargs},
+        "env_overrides": args.env_kwargs, "rules_env_kwargs": RULES_ENV_KWARGS if "rules" in kinds else None,
         "kinds": list(kinds), "policy_dt_default": WALK_POLICY_DT,
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -383,7 +469,8 @@ def main(argv: list[str] | None = None) -> int:
     for t, r in result.items():
         cols = [f"{k}: fall rate {r[k]['fall_rate']:.2f}, distance {r[k]['distance_m_mean']:.2f} m"
                 for k in KINDS if k in r]
-        if all("distance_matched" in r.get(k, {}) for k in KINDS):
+        cols += [f"{pair}: McNemar p {v['mcnemar_p']:.3g}" for pair, v in r["paired"].items()]
+        if all("distance_matched" in r.get(k, {}) for k in ("baseline", "policy")):
             cols.append(f"on the common stretch: {r['baseline']['distance_matched']['fall_rate']:.2f} / "
                         f"{r['policy']['distance_matched']['fall_rate']:.2f}")
         print(f"{t:9s} " + "   ".join(cols))

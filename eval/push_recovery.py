@@ -1,74 +1,180 @@
-"""The largest torso push the baseline controller survives, standing and walking (flat ground).
+"""Push-recovery benchmark: the largest torso push each controller survives while walking, per push
+direction and gait phase.
 
-    python -m eval.push_recovery --json out/push_recovery.json [--duration 0.1] [--base-estimator ideal]
+    python -m eval.push_recovery --kinds baseline rules --json out/push.json
+    python -m eval.push_recovery --policy P --kinds baseline rules policy --terrains flat grass \
+        --json out/push.json
 
-A horizontal force on the torso for ``--duration`` seconds; the impulse (N s) is found by bisection
-between a survived and a fallen value (``--iters`` halvings). Standing: the push at 1.0 s, 3 s run.
-Walking: the paper's flat gait (0.15 m at 0.7/0.3 s), the push in the middle of the second single
-support, run until 3 s after the push. "Survived" = no fall (see ``ClosedLoop.fell``) to the end.
-The controller runs on ``--base-estimator`` (default: the invariant EKF; ``ideal``: ground truth).
+A horizontal force on the torso for ``--duration`` (0.1 s) while the robot walks the terrain's
+default experiment (``toro_gym/Walk<Terrain>-v0``, undisturbed otherwise): in each of ``--directions``
+directions (0 deg = forward, counter-clockwise, so 90 deg pushes to the left) at each of the gait
+phases ``PHASES`` of the second step (early, middle and late in its single support, the middle of
+the double support after it). The episode runs until ``RECOVERY_S`` after the push; "survived" = no
+fall (``ClosedLoop.fell``) by then. The largest survived impulse of a cell (N s) is found by
+bisection: the bracket's top starts at ``FIRST_BRACKET_NS`` and doubles until a fall (at most
+``MAX_NS``), then ``--iters`` halvings. Every trial of every cell is ``reset(seed=--seed)``: a cell's
+value is reproducible by seed.
+
+The kinds are ``eval.compare``'s: ``baseline`` (action 0), ``rules`` (the hand rules alone at their
+default gains) and ``policy`` (the model at ``--policy``, deterministic). The JSON holds, per kind,
+``walking_median_Ns`` (the median over every cell of every terrain), ``walking_min_Ns`` (the weakest
+cell), per terrain the same, and the grid ``{terrain: {phase: {direction_deg: N s}}}``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
+import sys
 from pathlib import Path
+from typing import Any
 
-from eval._io import single_threaded_blas
-from toro_gym.scenarios import default_config
-from toro_gym.sim import BASE_ESTIMATORS, Push, SimConfig, run_closed_loop
+import numpy as np
 
-DIRECTIONS = {"sagittal": (1.0, 0.0), "lateral": (0.0, 1.0)}
+from eval._io import map_episodes, single_threaded_blas
+from toro_gym import env_id
 
-
-def survives(walking: bool, direction: tuple[float, float], impulse: float, duration: float,
-             base_estimator: str = "iekf") -> bool:
-    force = impulse / duration
-    if walking:
-        cfg = default_config("flat", 8.0, n_steps=6)
-        t_push = cfg.gait.t_init + cfg.gait.t_ss + cfg.gait.t_ds + 0.5 * cfg.gait.t_ss
-    else:
-        cfg, t_push = SimConfig(), 1.0
-    push = Push(t_push, (force * direction[0], force * direction[1]), duration)
-    cfg = dataclasses.replace(cfg, pushes=(push,), base_estimator=base_estimator)
-    metrics, _, _ = run_closed_loop(cfg, t_push + 3.0, seed=0)
-    return not metrics["fell"]
+PHASES: dict[str, tuple[str, float]] = {
+    "ss_early": ("ss", 0.2), "ss_mid": ("ss", 0.5), "ss_late": ("ss", 0.8), "ds": ("ds", 0.5),
+}
+"""Gait phases of the push: (phase kind, elapsed fraction) in the second step (its single support, the
+double support after it)."""
+TERRAINS = ("flat", "grass")
+RECOVERY_S = 2.5
+"""Simulated time after the push's start by which the robot must still stand, s."""
+FIRST_BRACKET_NS = 20.0
+MAX_NS = 160.0
 
 
-def largest_push(walking: bool, direction: tuple[float, float], duration: float, iters: int,
-                 base_estimator: str = "iekf") -> float:
-    """Bisection on the impulse, N s, from a bracket whose top starts at 20 N s and doubles until a
-    fall (at most 320 N s)."""
-    lo, hi = 0.0, 20.0
-    while survives(walking, direction, hi, duration, base_estimator) and hi < 320:
-        lo, hi = hi, 2 * hi
-    for _ in range(iters):
+def push_time(terrain: str, phase: str) -> float:
+    """Start of the push at ``phase`` of the terrain's default gait, s: the second single support
+    starts at ``t_init + t_ss + t_ds``."""
+    from toro_gym.scenarios import default_config
+
+    gait = default_config(terrain, 10.0).gait
+    kind, frac = PHASES[phase]
+    t_ss2 = gait.t_init + gait.t_ss + gait.t_ds
+    return t_ss2 + frac * gait.t_ss if kind == "ss" else t_ss2 + gait.t_ss + frac * gait.t_ds
+
+
+def survives(task: dict[str, Any], impulse: float) -> bool:
+    """One trial of ``task``'s cell at ``impulse`` N s: no fall by ``RECOVERY_S`` after the push."""
+    import gymnasium as gym
+
+    import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
+    from eval.compare import _policy, kind_action
+    from toro_gym.envs.vector import make_kwargs
+
+    t_push = push_time(task["terrain"], task["phase"])
+    force = impulse / task["duration"]
+    angle = np.radians(task["direction_deg"])
+    push = (t_push, force * np.cos(angle), force * np.sin(angle), task["duration"])
+    kw = make_kwargs({**task["env_kwargs"], "episode_seconds": t_push + RECOVERY_S})
+    env = gym.make(env_id(task["terrain"]), **kw)
+    policy = _policy(task["policy"]) if task["kind"] == "policy" else None
+    constant = kind_action(task["kind"], env)
+    obs, _ = env.reset(seed=task["seed"], options={"pushes": [push]})
+    fell, done = False, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(constant if policy is None else policy.act(obs))
+        fell = bool(info["fell"])
+        done = terminated or truncated
+    env.close()
+    return not fell
+
+
+def largest_push(task: dict[str, Any]) -> dict[str, Any]:
+    """The cell's largest survived impulse by bisection (N s), with the trials run."""
+    trials: list[tuple[float, bool]] = []
+
+    def trial(impulse: float) -> bool:
+        ok = survives(task, impulse)
+        trials.append((impulse, ok))
+        return ok
+
+    lo, hi = 0.0, FIRST_BRACKET_NS
+    while hi <= MAX_NS and trial(hi):
+        lo, hi = hi, 2.0 * hi
+    if hi > MAX_NS:
+        return {**task, "impulse_Ns": lo, "trials": trials}
+    for _ in range(task["iters"]):
         mid = 0.5 * (lo + hi)
-        if survives(walking, direction, mid, duration, base_estimator):
+        if trial(mid):
             lo = mid
         else:
             hi = mid
-    return lo
+    return {**task, "impulse_Ns": lo, "trials": trials}
+
+
+def summarize(cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """One kind's JSON block from its cells."""
+    values = [c["impulse_Ns"] for c in cells]
+    out: dict[str, Any] = {"walking_median_Ns": float(np.median(values)),
+                           "walking_min_Ns": float(min(values)), "cells": len(values), "terrains": {},
+                           "grid": {}}
+    for t in dict.fromkeys(c["terrain"] for c in cells):
+        mine = [c for c in cells if c["terrain"] == t]
+        v = [c["impulse_Ns"] for c in mine]
+        out["terrains"][t] = {"walking_median_Ns": float(np.median(v)), "walking_min_Ns": float(min(v))}
+        grid: dict[str, dict[str, float]] = {}
+        for c in mine:
+            grid.setdefault(c["phase"], {})[str(c["direction_deg"])] = c["impulse_Ns"]
+        out["grid"][t] = grid
+    return out
+
+
+def benchmark(kinds: tuple[str, ...], policy: Path | None, terrains: tuple[str, ...], directions: int,
+              phases: tuple[str, ...], iters: int, duration: float, seed: int,
+              workers: int) -> dict[str, Any]:
+    """Every kind's cells; returns the JSON dict (without its ``config``)."""
+    from eval.compare import kind_env_kwargs
+    from train.ppo import policy_env_kwargs
+
+    base = policy_env_kwargs(policy) if policy is not None else {}
+    tasks = [dict(kind=k, policy=str(policy), env_kwargs=kind_env_kwargs(k, base), terrain=t, phase=ph,
+                  direction_deg=round(360.0 * i / directions, 3), duration=duration, iters=iters, seed=seed)
+             for k in kinds for t in terrains for ph in phases for i in range(directions)]
+    cells = map_episodes(largest_push, tasks, workers)
+    return {k: summarize([c for c in cells if c["kind"] == k]) for k in kinds}
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m eval.push_recovery", description=__doc__.splitlines()[0])
+    from eval.compare import KINDS
+
+    p = argparse.ArgumentParser(prog="python -m eval.push_recovery", description=__doc__.split("\n\n")[0])
+    p.add_argument("--kinds", nargs="+", default=["baseline"], choices=KINDS)
+    p.add_argument("--policy", type=Path, default=None, help="model zip (for the kind 'policy')")
+    p.add_argument("--terrains", nargs="+", default=list(TERRAINS),
+                   choices=("flat", "rough", "gravel", "grass"))
+    p.add_argument("--directions", type=int, default=8, help="push directions, evenly spaced (default 8)")
+    p.add_argument("--phases", nargs="+", default=list(PHASES), choices=list(PHASES))
+    p.add_argument("--iters", type=int, default=3, help="bisection halvings after the bracket (default 3)")
     p.add_argument("--duration", type=float, default=0.1, help="push duration, s")
-    p.add_argument("--iters", type=int, default=5, help="bisection halvings")
-    p.add_argument("--base-estimator", default="iekf", choices=BASE_ESTIMATORS)
+    p.add_argument("--seed", type=int, default=0, help="every trial's reset seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="parallel cell processes (default 2)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
+    if "policy" in args.kinds and (args.policy is None or not args.policy.is_file()):
+        raise SystemExit(f"--kinds policy needs --policy PATH (a model zip): {args.policy}")
+    if not 1 <= args.directions <= 64:
+        raise SystemExit(f"--directions {args.directions}: must be in [1, 64]")
+    if not 0 <= args.iters <= 10:
+        raise SystemExit(f"--iters {args.iters}: must be in [0, 10]")
+    if not 0 < args.duration <= 1:
+        raise SystemExit(f"--duration {args.duration}: must be in (0, 1] s")
     single_threaded_blas()
-    result = {"duration_s": args.duration, "base_estimator": args.base_estimator}
-    for mode in ("standing", "walking"):
-        for name, direction in DIRECTIONS.items():
-            impulse = largest_push(mode == "walking", direction, args.duration, args.iters,
-                                   args.base_estimator)
-            result[f"{mode}_{name}_Ns"] = impulse
-            print(f"{mode:8s} {name:8s} survives {impulse:.1f} N s ({impulse / args.duration:.0f} N for "
-                  f"{args.duration:g} s)", flush=True)
+    kinds = tuple(k for k in KINDS if k in args.kinds)
+    result = benchmark(kinds, args.policy, tuple(dict.fromkeys(args.terrains)), args.directions,
+                       tuple(dict.fromkeys(args.phases)), args.iters, args.duration, args.seed, args.workers)
+    result["config"] = {"kinds": list(kinds), "policy": str(args.policy) if args.policy else None,
+                        "terrains": args.terrains, "directions": args.directions, "phases": args.phases,
+                        "iters": args.iters, "duration_s": args.duration, "seed": args.seed,
+                        "recovery_s": RECOVERY_S, "first_bracket_Ns": FIRST_BRACKET_NS, "max_Ns": MAX_NS}
+    for k in kinds:
+        r = result[k]
+        print(f"{k:9s} walking median {r['walking_median_Ns']:.1f} N s, "
+              f"weakest cell {r['walking_min_Ns']:.1f} N s "
+              f"({r['cells']} cells)", flush=True)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
@@ -76,4 +182,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from eval import push_recovery as _module
+
+    sys.exit(_module.main())

@@ -165,7 +165,9 @@ def test_cli_writes_the_documented_keys_and_the_report(zero_policy, tmp_path):
                        "--seconds", "0.3", "--json", str(out), "--report", str(rep)])
     assert rc == 0
     result = json.loads(out.read_text())
-    assert list(result) == ["flat"] and list(result["flat"]) == ["baseline", "policy"]
+    assert list(result) == ["flat"] and list(result["flat"]) == ["baseline", "policy", "paired"]
+    assert list(result["flat"]["paired"]) == ["baseline_vs_policy"]
+    assert result["flat"]["paired"]["baseline_vs_policy"]["mcnemar_p"] == 1.0
     for kind in ("baseline", "policy"):
         r = result["flat"][kind]
         for key in PER_KIND_KEYS:
@@ -209,9 +211,57 @@ def test_ablation_overrides_switch_residual_groups_off(bias_policy, tmp_path):
     assert compare.main(["--policy", str(bias_policy), "--episodes", "1", "--terrains", "flat",
                          "--seconds", "0.3", "--workers", "1", "--kinds", "policy",
                          "--env-kwargs", '{"timing_range": 0}', "--json", str(out)]) == 0
-    assert list(json.loads(out.read_text())["flat"]) == ["policy"]
+    assert list(json.loads(out.read_text())["flat"]) == ["policy", "paired"]
     meta = json.loads((tmp_path / "abl.json.config.json").read_text())
     assert meta["env_kwargs"]["timing_range"] == 0 and meta["env_overrides"] == {"timing_range": 0}
-    with pytest.raises(SystemExit, match="--report needs both"):
-        compare.main(["--policy", str(bias_policy), "--episodes", "1", "--kinds", "policy",
-                      "--json", str(out), "--report", str(tmp_path / "r")])
+    with pytest.raises(SystemExit, match="needs --policy"):
+        compare.main(["--episodes", "1", "--kinds", "policy", "--json", str(out)])
+
+
+# ---------------------------------------------------------------------------- paired statistics, rules
+def _eps(fell: list[bool]) -> list[dict]:
+    return [{"seed": i, "fell": f} for i, f in enumerate(fell)]
+
+
+def test_paired_counts_and_mcnemar_against_a_hand_computed_case():
+    """12 seeds: both fell on 2, only A on 8, only B on 1, neither on 1. McNemar's exact p is twice the
+    binomial tail P(X <= 1 | n = 9, 1/2) = 2 (1 + 9) / 512; the paired difference (1 - 8) / 12 with
+    the Wald standard error sqrt((b + c) / n - d^2) / sqrt(n)."""
+    a = _eps([True] * 2 + [True] * 8 + [False] + [False])
+    b = _eps([True] * 2 + [False] * 8 + [True] + [False])
+    r = compare.paired(a, b)
+    assert (r["both_fell"], r["only_a_fell"], r["only_b_fell"], r["neither_fell"]) == (2, 8, 1, 1)
+    assert r["mcnemar_p"] == pytest.approx(2 * 10 / 512, rel=1e-12)
+    d = -7 / 12
+    se = math.sqrt(9 / 12 - d * d) / math.sqrt(12)
+    assert r["fall_rate_diff"] == pytest.approx(d)
+    np.testing.assert_allclose(r["fall_rate_diff_ci95"], [d - compare.Z95 * se, d + compare.Z95 * se])
+    from scipy.stats import binomtest
+
+    for bb, cc in ((0, 0), (0, 5), (3, 3), (2, 17), (40, 25)):
+        expected = 1.0 if bb + cc == 0 else binomtest(min(bb, cc), bb + cc, 0.5).pvalue
+        assert compare.mcnemar_p(bb, cc) == pytest.approx(expected, rel=1e-9)
+    with pytest.raises(ValueError, match="same seeds"):
+        compare.paired(a, b[1:])
+
+
+def test_rules_kind_is_the_env_with_both_rules_at_gain_one():
+    """The ``rules`` kind runs ``RULES_ENV_KWARGS`` with 1 on ``arm`` and ``step_gain``: the same
+    episode as that env run by hand; the JSON pairs it with the baseline."""
+    kw = dict(episode_seconds=2.5)
+    out = compare.compare(None, episodes=1, seeds_from=4, terrains=("mixed",), seconds=2.5, workers=1,
+                          kinds=("baseline", "rules"))
+    env = gym.make("toro_gym/WalkMixed-v0", record=True, **compare.RULES_ENV_KWARGS, **kw)
+    names = env.unwrapped.action_names
+    a = np.zeros(len(names), np.float32)
+    a[names.index("arm")] = a[names.index("step_gain")] = 1.0
+    env.reset(seed=4)
+    done = False
+    while not done:
+        *_, term, trunc, _ = env.step(a)
+        done = term or trunc
+    m = env.unwrapped.rollout_metrics()
+    got = out["mixed"]["rules"]["per_episode"][0]
+    assert got["dcm_err_mean_mm"] == m["dcm_err_mean_mm"] and got["distance_m"] == m["distance_m"]
+    assert got["dcm_err_mean_mm"] != out["mixed"]["baseline"]["per_episode"][0]["dcm_err_mean_mm"]
+    assert list(out["mixed"]["paired"]) == ["baseline_vs_rules"]

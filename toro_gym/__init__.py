@@ -44,6 +44,13 @@ ENV_IDS: dict[str, dict] = {
 mattress (1 m ahead) after about 21 s."""
 ENV_IDS[env_id("mixed")] = {"terrain": "mixed", "challenge": True}
 ENV_IDS[env_id("mattress")] = {"terrain": "mattress", "episode_seconds": 40.0}
+ENV_IDS["toro_gym/WalkPush-v0"] = {
+    "terrain": "mixed", "challenge": {"push_force": 0.0}, "episode_seconds": 12.0, "w_fall": 20.0,
+    "push_task": {"max_pushes": 3, "first_push": (3.0, 7.0), "gap": (1.5, 3.0)},
+}
+"""The push-recovery training task: 12-s episodes of the mixed course with its randomization but, in
+place of its pushes, one to three 0.1-s pushes whose impulse follows a curriculum
+(``WalkEnv(push_task=...)``), and a fall penalty of 20 (20 s of the alive reward)."""
 
 
 def _register_envs() -> None:

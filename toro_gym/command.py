@@ -22,7 +22,7 @@ the terrain) stays on the simulator's side, for the metrics, the reward and the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -225,3 +225,19 @@ class LoopState:
     omega_torso = _derived("kinematics", "omega_torso", "(3,) the torso's angular velocity, rad/s.")
     joint_axes = _derived("kinematics", "axes",
                           "(nj, 3) every joint's axis (the kinematics at the measured state).")
+
+
+def offset_posture(state: LoopState, cmd: Command, joints: tuple[str, ...], offsets: np.ndarray) -> Command:
+    """``cmd`` with each of ``joints``' posture reference moved by its ``offsets`` entry (rad) from the
+    reference ``cmd`` already sets for it (else the standing one), kept within the joint's range. All
+    offsets zero: ``cmd`` itself."""
+    if not np.any(offsets):
+        return cmd
+    ref = dict(cmd.posture)
+    moved = []
+    for name, off in zip(joints, offsets):
+        base = ref.get(name, float(state.posture_nominal[state.posture_joints.index(name)]))
+        lo, hi = state.joint_range[state.joint_names.index(name)]
+        moved.append((name, float(min(hi, max(lo, base + float(off))))))
+    kept = tuple(pair for pair in cmd.posture if pair[0] not in joints)
+    return replace(cmd, posture=(*kept, *moved))

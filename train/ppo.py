@@ -43,6 +43,7 @@ from tyro.constructors import PrimitiveConstructorSpec
 
 import toro_gym
 from toro_gym._validate import check_choice, check_range
+from toro_gym.envs.randomize import PushTaskConfig, curriculum_update
 from toro_gym.envs.vector import EnvFactory, available_cores
 from toro_gym.envs.walk import OPTIONAL_ACTIONS, REWARD_TERMS, action_names
 
@@ -51,10 +52,12 @@ CHECKPOINT_PREFIX = "ppo"
 MODEL_FILE = "model.zip"
 STATS_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
+CURRICULUM_FILE = "curriculum.json"
 EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C / SIGTERM (the checkpoint is saved first), as a shell reports SIGINT."""
 POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_x", "step_range_y",
-                     "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range")
+                     "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range",
+                     "upper_body", "upper_body_range")
 """Env arguments that define what an action and an observation mean: an evaluation must reuse the
 training run's values (the reward weights, terrain and challenge it may change)."""
 
@@ -547,6 +550,48 @@ class WalkMetricsCallback(BaseCallback):
             rec("walk/distance_m", float(np.nanmean(self._dist)) if np.isfinite(self._dist).any() else 0.0)
 
 
+class PushCurriculumCallback(BaseCallback):
+    """The push task's curriculum (``WalkEnv(push_task=...)``): after every ``task.window`` finished
+    training episodes, the level moves by :func:`~toro_gym.envs.randomize.curriculum_update` on their
+    survival rate and is set on every training env (``set_push_level``; an env's episode in progress
+    keeps its pushes). Logs ``curriculum/level`` and ``curriculum/survival`` per rollout. The level is
+    written to ``path`` (atomically) at each change and read back from it on resume."""
+
+    def __init__(self, task: PushTaskConfig, path: Path):
+        super().__init__()
+        self.task = task
+        self.path = Path(path)
+        self.level = task.level
+        if self.path.exists():
+            self.level = float(json.loads(self.path.read_text())["level"])
+        self._survived: list[bool] = []
+        self._last_survival = math.nan
+
+    def _on_training_start(self) -> None:
+        self.training_env.env_method("set_push_level", self.level)
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if done:
+                self._survived.append(not info.get("fell", False))
+        if len(self._survived) >= self.task.window:
+            self._last_survival = float(np.mean(self._survived))
+            self._survived = []
+            level = curriculum_update(self.level, self._last_survival, self.task)
+            if level != self.level:
+                self.level = level
+                self.training_env.env_method("set_push_level", level)
+                text = json.dumps({"level": level, "num_timesteps": self.num_timesteps}) + "\n"
+                atomic_write(self.path, lambda f: f.write(text.encode()))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.logger.record("curriculum/level", self.level)
+        self.logger.record("curriculum/impulse_Ns", self.task.impulse(self.level))
+        if math.isfinite(self._last_survival):
+            self.logger.record("curriculum/survival", self._last_survival)
+
+
 class ResidualInitCallback(BaseCallback):
     """rl_zoo3 hook (``callback: train.ppo.ResidualInitCallback``): :func:`zero_action_head` at the start
     of a fresh run, so that rl_zoo3 also starts from the baseline (a continued run is left alone)."""
@@ -699,6 +744,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             name_prefix=CHECKPOINT_PREFIX, verbose=cfg.verbose,
         )
         callbacks: list[BaseCallback] = [WalkMetricsCallback(), checkpoint]
+        task = venv.get_attr("push_task", [0])[0] if venv.has_attr("push_task") else None
+        if task is not None:
+            callbacks.append(PushCurriculumCallback(task, cfg.out / CURRICULUM_FILE))
         if cfg.eval_freq > 0:
             n_eval = min(n, cfg.eval_episodes)
             eval_env = VecNormalize(make_vec_env(cfg, n_eval), training=False, norm_obs=cfg.norm_obs,

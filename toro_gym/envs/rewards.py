@@ -1,7 +1,8 @@
 """The reward terms of ``WalkEnv``, one function each (MuJoCo Playground style).
 
 Each is a rate per simulated second integrated over the env step (``CONTROL_DT`` per tick), so the
-return does not depend on ``policy_dt``, and is returned unweighted: ``WalkEnv`` multiplies it by
+return does not depend on ``policy_dt`` (the fall penalty is one lump at the fall), and is returned
+unweighted: ``WalkEnv`` multiplies it by
 its ``w_<name>`` (a cost enters with a minus sign). The formulas are the env's spec (the ``Rewards``
 section of the ``WalkEnv`` docstring).
 """
@@ -47,3 +48,8 @@ def torque_jump(tau: np.ndarray) -> tuple[float, float]:
 def energy(tau: np.ndarray, qdot: np.ndarray) -> float:
     """``sum_ticks sum_j |tau_j qdot_j| dt / POWER_SCALE`` (mechanical power) over (n, nj) arrays."""
     return float(np.abs(tau * qdot).sum()) * CONTROL_DT / POWER_SCALE
+
+
+def fall(fell: bool) -> float:
+    """1 at the step the episode ends in a fall, else 0: a lump, not a rate."""
+    return 1.0 if fell else 0.0

@@ -23,30 +23,45 @@ from threadpoolctl import threadpool_limits
 
 from toro_gym import WALK_EPISODE_SECONDS, WALK_POLICY_DT
 from toro_gym._validate import check_choice, check_range
-from toro_gym.command import Command
+from toro_gym.command import Command, offset_posture
 from toro_gym.constants import CONTROL_DT, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.envs import rewards
-from toro_gym.envs.randomize import ChallengeConfig, apply_model_mismatch, episode_config
+from toro_gym.envs.randomize import (
+    ChallengeConfig,
+    PushTaskConfig,
+    apply_model_mismatch,
+    episode_config,
+    push_task_pushes,
+)
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import check_timing
 from toro_gym.rules import ArmReflexConfig, arm_reflex, dcm_stepping
 from toro_gym.scenarios import default_config
-from toro_gym.sim import BASE_ESTIMATORS, ClosedLoop, SimConfig
+from toro_gym.sim import BASE_ESTIMATORS, ClosedLoop, Push, SimConfig
 from toro_gym.terrain import TERRAINS
 
 ACTION_NAMES: tuple[str, ...] = ("t_ss", "t_ds", *(f"w_{g}" for g in WEIGHT_GROUPS), "step_x", "step_y")
 """Action components, in order: the two timing residuals, one log-multiplier per MPC weight group,
 then the (forward, left) offset of the upcoming footholds."""
-OPTIONAL_ACTIONS: dict[str, str] = {"arm_reflex": "arm", "dcm_stepping": "step_gain"}
-"""The env flags that add an action component, and its name, in the order they follow ``ACTION_NAMES``."""
+UPPER_BODY_ACTIONS: dict[str, str] = {
+    "arm_pitch_left": "left_shoulder_pitch", "arm_pitch_right": "right_shoulder_pitch",
+    "arm_roll_left": "left_shoulder_roll", "arm_roll_right": "right_shoulder_roll",
+}
+"""The ``upper_body`` action components and the posture joint whose reference each moves."""
+OPTIONAL_ACTIONS: dict[str, tuple[str, ...]] = {
+    "arm_reflex": ("arm",), "dcm_stepping": ("step_gain",), "upper_body": tuple(UPPER_BODY_ACTIONS),
+}
+"""The env flags that add action components, and their names, in the order they follow ``ACTION_NAMES``."""
 
 
-def action_names(arm_reflex: bool = False, dcm_stepping: bool = False) -> tuple[str, ...]:
-    """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, then
-    ``step_gain`` with ``dcm_stepping``."""
-    flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping}
-    return (*ACTION_NAMES, *(name for flag, name in OPTIONAL_ACTIONS.items() if flags[flag]))
+def action_names(arm_reflex: bool = False, dcm_stepping: bool = False,
+                 upper_body: bool = False) -> tuple[str, ...]:
+    """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, ``step_gain``
+    with ``dcm_stepping``, the ``UPPER_BODY_ACTIONS`` with ``upper_body``."""
+    flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping, "upper_body": upper_body}
+    extra = (name for flag, names in OPTIONAL_ACTIONS.items() if flags[flag] for name in names)
+    return (*ACTION_NAMES, *extra)
 
 
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
@@ -61,7 +76,7 @@ OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
 """Every observation component is clipped to [-OBS_CLIP, OBS_CLIP] (and NaN replaced by 0)."""
 
-REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "energy")
+REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "energy", "fall")
 """Named reward terms; ``info["reward_<name>"]`` holds each, and they sum to the reward."""
 
 _G_WRENCH_F = 1.0 / (TOTAL_MASS * GRAVITY)
@@ -108,8 +123,8 @@ class WalkEnv(gym.Env):
     baseline --seconds S --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
 
     ## Action space
-    ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex`` and ``dcm_stepping``); names
-    in ``action_names``. Out-of-range components are clipped
+    ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex`` and ``dcm_stepping``, four more
+    with ``upper_body``); names in ``action_names``. Out-of-range components are clipped
     (counted in ``info["action_clipped"]``); a non-finite or misshapen action raises ``ValueError``.
 
     | index | name     | effect (a = the action component)                                  | unit |
@@ -126,6 +141,10 @@ class WalkEnv(gym.Env):
     | 9     | arm      | with ``arm_reflex=True`` only: the arm reflex's gain g = arm_range a | - |
     | 9 or 10 | step_gain | with ``dcm_stepping=True`` only (after ``arm``): the DCM stepping  | -    |
     |       |          | gain K = dcm_step_range a                                          |      |
+    | last 4 | arm_pitch_left, | with ``upper_body=True`` only: offsets upper_body_range a of   | rad  |
+    |       | arm_pitch_right, | the shoulders' posture references (pitch, then roll)          |      |
+    |       | arm_roll_left,   |                                                                |      |
+    |       | arm_roll_right   |                                                                |      |
 
     ``arm`` (the rule ``toro_gym.rules.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -134,6 +153,12 @@ class WalkEnv(gym.Env):
     so the torque lasts (for |g| > 1 it is clamped at 0). Set every env step from the loop's torso
     orientation and rate (``LoopState``: the kinematics at the measured state); a negative gain is the
     opposite reflex.
+
+    ``upper_body`` (``UPPER_BODY_ACTIONS``): each component moves its shoulder joint's posture
+    reference by ``upper_body_range a`` rad from the reference in force (the arm reflex's where it acts,
+    else the standing pose), within the joint's range (``toro_gym.command.offset_posture``): the
+    posture spring (``k_pose`` 100 N m/rad) then torques the arm, and its reaction turns the body, the
+    angular momentum the arm reflex uses, here set by the policy.
 
     ``step_gain`` (the rule ``toro_gym.rules.dcm_stepping``, not in the paper; the foot-placement
     feedback of capture-point and DCM walking controllers): the foothold offset becomes
@@ -200,7 +225,9 @@ class WalkEnv(gym.Env):
       (t_ss + t_ds)`` while the nominal plan walks, 0 before and after: faster earns nothing;
     - ``dcm = -w_dcm sum_ticks |xi_xy - xi_ref_xy| dt / 0.01 m``: 1 cm of DCM error costs ``w_dcm``/s;
     - ``torque_jump = -w_torque_jump sum_ticks max_j |tau_j(t) - tau_j(t - dt)| dt / 10 N m``;
-    - ``energy = -w_energy sum_ticks sum_j |tau_j qdot_j| dt / (m g 1 m/s)``: mechanical power.
+    - ``energy = -w_energy sum_ticks sum_j |tau_j qdot_j| dt / (m g 1 m/s)``: mechanical power;
+    - ``fall = -w_fall`` at the step that ends in a fall (``"fell"``), 0 otherwise (0 by default;
+      ``WalkPush-v0``: 20).
 
     ## Episode end
     Terminated, with ``info["termination_reason"]``: ``"fell"`` (``ClosedLoop.fell``: the pelvis
@@ -243,6 +270,18 @@ class WalkEnv(gym.Env):
     | dcm_stepping    | False   | bool                          | adds the action component ``step_gain``  |
     | dcm_step_range  | 1.0     | [0, 2]                        | the DCM stepping gain K = dcm_step_range a |
     | base_estimator  | "iekf"  | "iekf", "ideal"               | the base state: the EKF or the truth |
+    | upper_body      | False   | bool                          | adds the four shoulder-posture components |
+    | upper_body_range | 0.5    | [0, 1.5] rad                  | their offset per unit action             |
+    | push_task       | False   | bool, dict, PushTaskConfig    | push-recovery pushes with a curriculum   |
+    | w_fall          | 0.0     | [0, 1e3]                      | the fall penalty (a lump)                |
+
+    ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
+    or two 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
+    ``PushTaskConfig.impulse(push_level)``, in place of the challenge's pushes. ``push_level`` is the
+    curriculum's level, set between episodes with ``set_push_level`` (``train.ppo`` does it from the
+    training episodes' survival rate, ``toro_gym.envs.randomize.curriculum_update``), and reported in
+    ``info["push_level"]``. ``reset(options={"pushes": [...]})`` sets an episode's pushes exactly
+    (``toro_gym.sim.Push`` or ``(t, F_x, F_y, duration)``), as the push benchmark does.
 
     ``default_camera_config`` (as in Gymnasium's MuJoCo envs) overrides ``CAMERA_DEFAULT``: ``distance``
     in (0, 100] m, ``elevation`` in [-90, 90] deg, ``azimuth`` in [-360, 360] deg. It sets the
@@ -286,6 +325,10 @@ class WalkEnv(gym.Env):
         dcm_stepping: bool = False,
         dcm_step_range: float = 1.0,
         base_estimator: str = "iekf",
+        upper_body: bool = False,
+        upper_body_range: float = 0.5,
+        push_task: bool | dict | PushTaskConfig | None = False,
+        w_fall: float = 0.0,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -296,7 +339,7 @@ class WalkEnv(gym.Env):
             raise ValueError(f"{o}.policy_dt = {policy_dt!r}: must be a multiple of 0.001 in [0.001, 1] s")
         check_range(o, "weight_decades", weight_decades, 0.0, 3.0)
         for name, w in (("w_alive", w_alive), ("w_progress", w_progress), ("w_dcm", w_dcm),
-                        ("w_torque_jump", w_torque_jump), ("w_energy", w_energy)):
+                        ("w_torque_jump", w_torque_jump), ("w_energy", w_energy), ("w_fall", w_fall)):
             check_range(o, name, w, 0.0, 1e3)
         check_choice(o, "record", record, (False, True))
         check_choice(o, "retime_swing", retime_swing, (False, True))
@@ -304,6 +347,8 @@ class WalkEnv(gym.Env):
         check_range(o, "arm_range", arm_range, 0.0, 2.0)
         check_choice(o, "dcm_stepping", dcm_stepping, (False, True))
         check_range(o, "dcm_step_range", dcm_step_range, 0.0, 2.0)
+        check_choice(o, "upper_body", upper_body, (False, True))
+        check_range(o, "upper_body_range", upper_body_range, 0.0, 1.5, "rad")
         check_choice(o, "timing_info", timing_info, (False, True))
         check_choice(o, "base_estimator", base_estimator, BASE_ESTIMATORS)
         if blas_threads is not None:
@@ -317,6 +362,8 @@ class WalkEnv(gym.Env):
             check_range(o, name, int(px), 16, 4096, "px")
         self.camera_config = camera_config(default_camera_config)
         self.challenge = ChallengeConfig.resolve(challenge)
+        self.push_task = PushTaskConfig.resolve(push_task)
+        self.push_level = self.push_task.level if self.push_task is not None else 0.0
         if blas_threads is not None:
             threadpool_limits(int(blas_threads), user_api="blas")
         self.base_config: SimConfig = dataclasses.replace(default_config(terrain, episode_seconds),
@@ -340,7 +387,7 @@ class WalkEnv(gym.Env):
         self.step_range = np.array([step_range_x, step_range_y], dtype=float)
         self.retime_swing = retime_swing
         self.reward_weights = dict(alive=w_alive, progress=w_progress, dcm=w_dcm, torque_jump=w_torque_jump,
-                                   energy=w_energy)
+                                   energy=w_energy, fall=w_fall)
         self.record = record
         self.timing_info = timing_info
         self.render_mode = render_mode
@@ -351,14 +398,18 @@ class WalkEnv(gym.Env):
         self.arm_config = ArmReflexConfig()
         self.dcm_stepping = dcm_stepping
         self.dcm_step_range = float(dcm_step_range)
-        self.action_names = action_names(arm_reflex, dcm_stepping)
+        self.upper_body = upper_body
+        self.upper_body_range = float(upper_body_range)
+        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body)
         names = self.action_names
         self._action_idx = {
             "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
             "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
             "step": np.array([names.index("step_x"), names.index("step_y")]),
-            **{name: names.index(name) for name in OPTIONAL_ACTIONS.values() if name in names},
+            "upper_body": np.array([names.index(n) for n in UPPER_BODY_ACTIONS if n in names], dtype=int),
+            **{name: names.index(name) for name in ("arm", "step_gain") if name in names},
         }
+        self._upper_joints = tuple(UPPER_BODY_ACTIONS.values())
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
                        for name, n in OBS_FIELDS)
         self.observation_names = tuple(
@@ -391,11 +442,23 @@ class WalkEnv(gym.Env):
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """New episode. ``seed`` seeds ``np_random``, and (when given) is also the closed loop's seed,
-        so ``reset(seed=N)`` with a zero action reproduces ``eval.rollout --seed N``."""
+        so ``reset(seed=N)`` with a zero action reproduces ``eval.rollout --seed N``.
+        ``options={"pushes": [Push or (t, F_x, F_y, duration), ...]}`` sets this episode's pushes exactly
+        (the push benchmark's), in place of those the challenge and the push task draw."""
         super().reset(seed=seed)
+        options = dict(options or {})
+        pushes = options.pop("pushes", None)
+        if options:
+            raise ValueError(f"WalkEnv.reset: unknown option(s) {sorted(options)}; valid: ['pushes']")
         loop_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
-        self.sim_config = episode_config(self.base_config, self.challenge, self.np_random,
-                                         self.episode_seconds)
+        cfg = episode_config(self.base_config, self.challenge, self.np_random, self.episode_seconds)
+        if self.push_task is not None:
+            cfg = dataclasses.replace(cfg, pushes=push_task_pushes(self.push_task, self.push_level,
+                                                                   self.np_random, self.episode_seconds))
+        if pushes is not None:
+            exact = tuple(p if isinstance(p, Push) else Push(p[0], (p[1], p[2]), p[3]) for p in pushes)
+            cfg = dataclasses.replace(cfg, pushes=exact)
+        self.sim_config = cfg
         self.loop = loop = ClosedLoop(self.sim_config, loop_seed)
         loop.prepare_ahead = False  # each action sets new MPC weights: a preparation ahead would be void
         self.loop_seed = loop_seed
@@ -424,6 +487,13 @@ class WalkEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, info
+
+    def set_push_level(self, level: float) -> None:
+        """The push task's curriculum level for the next episodes, in [0, 1] (``VecEnv.env_method``)."""
+        if self.push_task is None:
+            raise ValueError("WalkEnv.set_push_level: the env has no push task (push_task=False)")
+        check_range("WalkEnv", "push_level", level, 0.0, 1.0)
+        self.push_level = float(level)
 
     # ------------------------------------------------------------------ step
     def step(self, action):
@@ -476,6 +546,9 @@ class WalkEnv(gym.Env):
             cmd = dcm_stepping(loop.state, cmd, gain, self.step_range)
         if self.arm_reflex:
             cmd = arm_reflex(loop.state, cmd, self.arm_range * float(a[i["arm"]]), self.arm_config)
+        if self.upper_body:
+            offsets = self.upper_body_range * a[i["upper_body"]]
+            cmd = offset_posture(loop.state, cmd, self._upper_joints, offsets)
         loop.command(cmd)
 
     def _run_ticks(self) -> tuple[int, str]:
@@ -534,6 +607,7 @@ class WalkEnv(gym.Env):
             "dcm": -w["dcm"] * rewards.dcm(self._dcm_buf[:n, :2], self._dcm_ref[:n, :2]),
             "torque_jump": -w["torque_jump"] * jump,
             "energy": -w["energy"] * rewards.energy(self._tau[1 : n + 1], self._qd[:n]),
+            "fall": -w["fall"] * rewards.fall(reason == "fell"),
         }
         self._tau[0] = self._tau[n]
         return terms
@@ -601,6 +675,7 @@ class WalkEnv(gym.Env):
             "t_ss": t_ss,
             "t_ds": t_ds,
             "step_offset": loop.commanded_offset,
+            "push_level": self.push_level,
         }
         for name in REWARD_TERMS:
             info[f"reward_{name}"] = terms[name]
