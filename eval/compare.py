@@ -204,6 +204,8 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "com_err_mean_mm": np.mean([e["com_err_mean_mm"] for e in episodes], axis=0).tolist(),
         "tau_max_jump_Nm_mean": float(np.mean([e["tau_max_jump_Nm"] for e in episodes])),
         "energy_J_mean": float(np.mean([e["energy_J"] for e in episodes])),
+        "energy_J_per_m": float(sum(e["energy_J"] for e in episodes) / dist.sum()) if dist.sum() > 0
+        else None,
         "episodes": n,
         "falls": falls,
         "seeds": [e["seed"] for e in episodes],
