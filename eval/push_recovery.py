@@ -57,12 +57,13 @@ def push_time(terrain: str, phase: str) -> float:
     return t_ss2 + frac * gait.t_ss if kind == "ss" else t_ss2 + gait.t_ss + frac * gait.t_ds
 
 
-def survives(task: dict[str, Any], impulse: float) -> bool:
-    """One trial of ``task``'s cell at ``impulse`` N s: no fall by ``RECOVERY_S`` after the push."""
+def survives(task: dict[str, Any], impulse: float, video: Path | None = None) -> bool:
+    """One trial of ``task``'s cell at ``impulse`` N s: no fall by ``RECOVERY_S`` after the push.
+    ``video``: also write the episode there (``eval.compare``'s video format)."""
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
-    from eval.compare import _policy, kind_action
+    from eval.compare import VIDEO_FPS, VIDEO_SIZE, _policy, kind_action, save_video
     from toro_gym.envs.vector import make_kwargs
 
     t_push = push_time(task["terrain"], task["phase"])
@@ -70,16 +71,25 @@ def survives(task: dict[str, Any], impulse: float) -> bool:
     angle = np.radians(task["direction_deg"])
     push = (t_push, force * np.cos(angle), force * np.sin(angle), task["duration"])
     kw = make_kwargs({**task["env_kwargs"], "episode_seconds": t_push + RECOVERY_S})
+    if video is not None:
+        kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1],
+                  default_camera_config={"azimuth": 180.0})  # from behind: a lateral push shows
     env = gym.make(env_id(task["terrain"]), **kw)
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     constant = kind_action(task["kind"], env)
+    every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
     obs, _ = env.reset(seed=task["seed"], options={"pushes": [push]})
-    fell, done = False, False
+    fell, done, steps, frames = False, False, 0, []
     while not done:
         obs, _, terminated, truncated, info = env.step(constant if policy is None else policy.act(obs))
         fell = bool(info["fell"])
         done = terminated or truncated
+        steps += 1
+        if video is not None and (steps % every == 0 or done):
+            frames.append(env.render())
     env.close()
+    if video is not None:
+        save_video(video, frames, VIDEO_FPS)
     return not fell
 
 

@@ -208,3 +208,57 @@ def test_a_push_benchmark_cell_is_reproducible_by_seed():
     survived = [i for i, ok in first["trials"] if ok]
     assert first["impulse_Ns"] == (max(survived) if survived else 0.0)
     assert push_recovery.survives(task, first["trials"][-1][0]) == first["trials"][-1][1]
+
+
+# ---------------------------------------------------------------------------- landing time
+def test_t_land_zero_is_the_baseline_and_it_retimes_the_step_in_progress_and_the_next():
+    """``t_land`` = 0 is the baseline state for state; -1 in mid-swing moves the touchdown of the swing
+    in the air to lift-off + 0.7 t_nom while the later steps keep t_ss, and held, it also shortens
+    the next single support."""
+    kw = dict(episode_seconds=6.0)
+    zero = np.zeros(len(ACTION_NAMES), np.float32)
+    *_, ref_q, _ = _episode(make("toro_gym/WalkFlat-v0", **kw), zero, 0)
+    env = make("toro_gym/WalkFlat-v0", land_timing=True, **kw)
+    u = env.unwrapped
+    assert u.action_names == (*ACTION_NAMES, "t_land")
+    *_, q, _ = _episode(env, np.append(zero, np.float32(0.0)), 0)
+    np.testing.assert_array_equal(q, ref_q)
+    env.reset(seed=0)
+    intervals = u.loop.reference.single_support_intervals()
+    lo1 = intervals[1][0]
+    t_nom = u.base_config.gait.t_ss
+    while u.loop.t < lo1 + 0.2:
+        env.step(np.append(zero, np.float32(0.0)))
+    a = np.append(zero, np.float32(-1.0))
+    env.step(a)
+    now = u.loop.reference.single_support_intervals()
+    assert now[1][1] == pytest.approx(max(lo1 + 0.7 * t_nom, lo1 + 0.2), abs=1e-3)
+    assert now[2][1] - now[2][0] == pytest.approx(t_nom, abs=1e-9)  # not started: keeps t_ss
+    while u.loop.t < now[2][0] + 0.05:
+        _, _, terminated, _, _ = env.step(a)
+        assert not terminated
+    later = u.loop.reference.single_support_intervals()
+    assert later[2][1] - later[2][0] == pytest.approx(0.7 * t_nom, abs=1e-3)
+
+
+def test_replan_t_ss_current_is_retime_current_for_the_step_in_progress_only():
+    """``replan(t_ss_current=T)`` gives the step in progress the touchdown of ``replan(t_ss=T,
+    retime_current=True)`` and the later phases their own ``t_ss``; its reference sample is the same
+    over the step in progress."""
+    from toro_gym.scenarios import default_config
+    from toro_gym.sim import ClosedLoop
+
+    a = ClosedLoop(default_config("flat", 6.0), 0).reference
+    b = ClosedLoop(default_config("flat", 6.0), 0).reference
+    lo, td, _ = a.single_support_intervals()[1]
+    t = lo + 0.25
+    t_ss = a.config.t_ss
+    assert a.replan(t, t_ss, a.config.t_ds, None, t_ss_current=0.5)
+    assert b.replan(t, 0.5, a.config.t_ds, None, retime_current=True)
+    ia, ib = a.single_support_intervals(), b.single_support_intervals()
+    assert ia[1][1] == pytest.approx(ib[1][1]) == pytest.approx(lo + 0.5)
+    assert ia[2][1] - ia[2][0] == pytest.approx(t_ss) and ib[2][1] - ib[2][0] == pytest.approx(0.5)
+    for s in np.linspace(t, lo + 0.5, 7):
+        np.testing.assert_allclose(a.sample(s).foot_pos, b.sample(s).foot_pos, atol=1e-12)
+    with pytest.raises(ValueError, match="t_ss_current"):
+        a.replan(t, t_ss_current=0.0)

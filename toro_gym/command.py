@@ -56,6 +56,11 @@ class Command:
     heading frame, from the nominal plan, m."""
     retime_swing: bool = False
     """``t_ss`` also re-times the swing in the air (``WalkingReference.replan(retime_current=True)``)."""
+    t_ss_current: float | None = None
+    """Single-support time of the step in progress, s: its touchdown moves to lift-off + this (no
+    sooner than 0.15 s from now), the swing in the air re-timed along its path
+    (``WalkingReference.replan(t_ss_current=...)``); applied again to each new step while it is set.
+    None: the step in progress keeps its touchdown (unless ``retime_swing``)."""
     mpc_weights: tuple[float, ...] = (1.0,) * len(WEIGHT_GROUPS)
     """Multipliers of the MPC weight groups, in ``WEIGHT_GROUPS`` order (1 = the config's weight)."""
     posture: tuple[tuple[str, float], ...] = ()
@@ -64,7 +69,7 @@ class Command:
 
     def __post_init__(self) -> None:
         o = "Command"
-        for name in ("t_ss", "t_ds"):
+        for name in ("t_ss", "t_ds", "t_ss_current"):
             value = getattr(self, name)
             if value is not None:
                 check_range(o, name, value, 0.0, MAX_PHASE_TIME, "s", lo_open=True)

@@ -290,6 +290,7 @@ class ClosedLoop:
         self._n_cmd = np.rint(np.array([gait.t_ss, gait.t_ds]) / CONTROL_DT).astype(int)
         self._t_nominal = (gait.t_ss, gait.t_ds)
         self._offset_cmd = np.zeros(2)
+        self._current_cmd: tuple[int, int] | None = None
         self._posture_col = {self.joint_names[j]: i for i, j in enumerate(self.pose_idx)}
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
         self._snapshot_truth()
@@ -309,11 +310,17 @@ class ClosedLoop:
         t_ds = self._t_nominal[1] if cmd.t_ds is None else cmd.t_ds
         n_cmd = np.rint(np.array([t_ss, t_ds]) / CONTROL_DT).astype(int)
         offset = np.round(np.asarray(cmd.step_offset, dtype=float), 3)
-        if not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
+        # the step in progress: (its phase, the rounded time), so that a held value reaches each new step
+        current = None if cmd.t_ss_current is None else (self.sample.phase_index,
+                                                         max(1, round(cmd.t_ss_current / CONTROL_DT)))
+        changed = current is not None and current != self._current_cmd
+        if changed or not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
             self.reference.replan(self.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
-                                  retime_current=cmd.retime_swing)
+                                  retime_current=cmd.retime_swing,
+                                  t_ss_current=None if current is None else current[1] * CONTROL_DT)
             self._n_cmd = n_cmd
             self._offset_cmd = offset
+            self._current_cmd = current
         if self.mpc is not None:
             self.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, cmd.mpc_weights)))
         ref = self.wbc.q_pose_ref

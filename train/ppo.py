@@ -57,7 +57,7 @@ EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C / SIGTERM (the checkpoint is saved first), as a shell reports SIGINT."""
 POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_x", "step_range_y",
                      "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range",
-                     "upper_body", "upper_body_range")
+                     "upper_body", "upper_body_range", "land_timing", "land_range")
 """Env arguments that define what an action and an observation mean: an evaluation must reuse the
 training run's values (the reward weights, terrain and challenge it may change)."""
 

@@ -51,15 +51,18 @@ UPPER_BODY_ACTIONS: dict[str, str] = {
 """The ``upper_body`` action components and the posture joint whose reference each moves."""
 OPTIONAL_ACTIONS: dict[str, tuple[str, ...]] = {
     "arm_reflex": ("arm",), "dcm_stepping": ("step_gain",), "upper_body": tuple(UPPER_BODY_ACTIONS),
+    "land_timing": ("t_land",),
 }
 """The env flags that add action components, and their names, in the order they follow ``ACTION_NAMES``."""
 
 
-def action_names(arm_reflex: bool = False, dcm_stepping: bool = False,
-                 upper_body: bool = False) -> tuple[str, ...]:
+def action_names(arm_reflex: bool = False, dcm_stepping: bool = False, upper_body: bool = False,
+                 land_timing: bool = False) -> tuple[str, ...]:
     """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, ``step_gain``
-    with ``dcm_stepping``, the ``UPPER_BODY_ACTIONS`` with ``upper_body``."""
-    flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping, "upper_body": upper_body}
+    with ``dcm_stepping``, the ``UPPER_BODY_ACTIONS`` with ``upper_body``, ``t_land`` with
+    ``land_timing``."""
+    flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping, "upper_body": upper_body,
+             "land_timing": land_timing}
     extra = (name for flag, names in OPTIONAL_ACTIONS.items() if flags[flag] for name in names)
     return (*ACTION_NAMES, *extra)
 
@@ -145,6 +148,8 @@ class WalkEnv(gym.Env):
     |       | arm_pitch_right, | the shoulders' posture references (pitch, then roll)          |      |
     |       | arm_roll_left,   |                                                                |      |
     |       | arm_roll_right   |                                                                |      |
+    | last  | t_land   | with ``land_timing=True`` only: single-support time of the step in    | s    |
+    |       |          | progress t_nom (1 + land_range a); a = 0: its touchdown is kept       |      |
 
     ``arm`` (the rule ``toro_gym.rules.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -159,6 +164,13 @@ class WalkEnv(gym.Env):
     else the standing pose), within the joint's range (``toro_gym.command.offset_posture``): the
     posture spring (``k_pose`` 100 N m/rad) then torques the arm, and its reaction turns the body, the
     angular momentum the arm reflex uses, here set by the policy.
+
+    ``t_land`` (``land_timing``): the landing time of the step in progress, the swing in the air re-timed
+    along its path to land at lift-off + ``t_nom (1 + land_range a)`` but no sooner than 0.15 s from
+    now (``Command.t_ss_current``; a swing within 0.15 s of its touchdown keeps it), and so each
+    following step while ``a`` is held; the later phases keep ``t_ss``. At ``a = 0`` the step in
+    progress keeps its touchdown (the unmodified controller). ``t_nom`` is the gait's single-support
+    time, not the step's planned one.
 
     ``step_gain`` (the rule ``toro_gym.rules.dcm_stepping``, not in the paper; the foot-placement
     feedback of capture-point and DCM walking controllers): the foothold offset becomes
@@ -274,6 +286,8 @@ class WalkEnv(gym.Env):
     | upper_body_range | 0.5    | [0, 1.5] rad                  | their offset per unit action             |
     | push_task       | False   | bool, dict, PushTaskConfig    | push-recovery pushes with a curriculum   |
     | w_fall          | 0.0     | [0, 1e3]                      | the fall penalty (a lump)                |
+    | land_timing     | False   | bool                          | adds the action component ``t_land``     |
+    | land_range      | 0.3     | [0, 0.9]                      | its relative range                       |
 
     ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
     or two 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
@@ -329,6 +343,8 @@ class WalkEnv(gym.Env):
         upper_body_range: float = 0.5,
         push_task: bool | dict | PushTaskConfig | None = False,
         w_fall: float = 0.0,
+        land_timing: bool = False,
+        land_range: float = 0.3,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -349,6 +365,8 @@ class WalkEnv(gym.Env):
         check_range(o, "dcm_step_range", dcm_step_range, 0.0, 2.0)
         check_choice(o, "upper_body", upper_body, (False, True))
         check_range(o, "upper_body_range", upper_body_range, 0.0, 1.5, "rad")
+        check_choice(o, "land_timing", land_timing, (False, True))
+        check_range(o, "land_range", land_range, 0.0, 0.9)
         check_choice(o, "timing_info", timing_info, (False, True))
         check_choice(o, "base_estimator", base_estimator, BASE_ESTIMATORS)
         if blas_threads is not None:
@@ -400,14 +418,16 @@ class WalkEnv(gym.Env):
         self.dcm_step_range = float(dcm_step_range)
         self.upper_body = upper_body
         self.upper_body_range = float(upper_body_range)
-        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body)
+        self.land_timing = land_timing
+        self.land_range = float(land_range)
+        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing)
         names = self.action_names
         self._action_idx = {
             "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
             "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
             "step": np.array([names.index("step_x"), names.index("step_y")]),
             "upper_body": np.array([names.index(n) for n in UPPER_BODY_ACTIONS if n in names], dtype=int),
-            **{name: names.index(name) for name in ("arm", "step_gain") if name in names},
+            **{name: names.index(name) for name in ("arm", "step_gain", "t_land") if name in names},
         }
         self._upper_joints = tuple(UPPER_BODY_ACTIONS.values())
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
@@ -539,8 +559,11 @@ class WalkEnv(gym.Env):
         t_ss, t_ds = self._t_nominal * (1.0 + self.timing_range * a[i["timing"]])
         self._mult[:] = 10.0 ** (self.weight_decades * a[i["weights"]])
         step = self.step_range * a[i["step"]]
+        land = float(a[i["t_land"]]) if self.land_timing else 0.0
+        t_land = self._t_nominal[0] * (1.0 + self.land_range * land) if land != 0.0 else None
         cmd = Command(t_ss=float(t_ss), t_ds=float(t_ds), step_offset=(float(step[0]), float(step[1])),
-                      retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()))
+                      retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()),
+                      t_ss_current=t_land)
         if self.dcm_stepping:
             gain = self.dcm_step_range * float(a[i["step_gain"]])
             cmd = dcm_stepping(loop.state, cmd, gain, self.step_range)

@@ -69,6 +69,7 @@ from typing import NamedTuple
 import numpy as np
 
 from toro_gym._jit import kernel
+from toro_gym._validate import check_range
 from toro_gym.constants import GRAVITY, LEFT, RIGHT
 from toro_gym.planning.dcm import SLICES, DcmTrajectory, anchored_solution, merge_knots
 from toro_gym.planning.footsteps import (
@@ -488,6 +489,7 @@ class WalkingReference:
         t_ds: float | None = None,
         step_offset: Sequence[float] | None = None,
         retime_current: bool = False,
+        t_ss_current: float | None = None,
     ) -> bool:
         """Set the single-/double-support time of every phase that starts after ``t_now``, and the
         offset of every step that has not landed.
@@ -496,7 +498,9 @@ class WalkingReference:
         moves to lift-off + ``t_ss``, but not closer than ``RETARGET_MIN`` to ``t_now``, and its swing
         is re-timed from its current state (:meth:`_retime`: the same path, C^2 at ``t_now``). A
         swing that lands within ``RETARGET_MIN`` keeps its touchdown, and so does one that could only
-        slow down that much by stopping (the new clock must run forward).
+        slow down that much by stopping (the new clock must run forward). ``t_ss_current`` (s) does
+        the same with its own single-support time for the step in progress (and wins over
+        ``retime_current``), leaving the later phases to ``t_ss``.
 
         ``step_offset`` = (forward, left), m, in each step's heading frame (its yaw), from the
         nominal footstep (``nominal_plan``): the footholds, the stances on them, their swings and
@@ -517,6 +521,8 @@ class WalkingReference:
         )
         if not math.isfinite(t_now):
             raise ValueError(f"WalkingReference.replan.t_now = {t_now!r}: must be finite")
+        if t_ss_current is not None:
+            check_range("WalkingReference.replan", "t_ss_current", t_ss_current, 0.0, 10.0, "s", lo_open=True)
         try:
             offset = self.step_offset if step_offset is None else np.asarray(step_offset, dtype=float)
         except (TypeError, ValueError):
@@ -535,11 +541,12 @@ class WalkingReference:
                 ss[k] = new_ss_val
             if new_ds_val is not None and k < self._n - 1 and sched.starts[2 + 2 * k] > t_now:
                 ds[k] = new_ds_val
-        if retime_current and new_ss_val is not None:
+        current = float(t_ss_current) if t_ss_current is not None else new_ss_val if retime_current else None
+        if current is not None:
             for k in range(self._n):
                 lo, td = sched.starts[1 + 2 * k], sched.ends[1 + 2 * k]
                 if lo <= t_now < td and td - t_now >= RETARGET_MIN and k not in self._cuts:
-                    td_new = max(lo + new_ss_val, t_now + RETARGET_MIN)
+                    td_new = max(lo + current, t_now + RETARGET_MIN)
                     if abs(td_new - td) > 1e-9 and self._retime(k, t_now, lo, td, td_new):
                         ss[k] = td_new - lo
         moved = not np.array_equal(offset, self.step_offset)
