@@ -12,6 +12,9 @@ policy against it, with reports.
 2. ``eval.compare`` of the shipped policy against the baseline on ``--episodes`` held-out seeds
    (from ``HELD_OUT_SEEDS``) of 10 s per terrain (``compare/report.md``, plots, a video of the policy on the
    mixed course, ``compare/compare.json``); the mattress in ``compare_mattress/``, 30 s episodes.
+3. The pushes of ``DEMO_PUSHES`` (cells of the push benchmark, ``eval.push_recovery``, chosen in
+   advance) on the baseline, the hand rules alone and the policy (``pushes/report.md``,
+   ``pushes/pushes.json``) with a video of each kind under the first push (``pushes/<kind>.mp4``).
 """
 
 from __future__ import annotations
@@ -30,6 +33,12 @@ from toro_gym.terrain import TERRAINS
 SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_mixed_arm_dcm" / "model.zip"
 """The residual PPO policy shipped with the package (assets/policies/ppo_mixed_arm_dcm/: the arm reflex and
 DCM stepping; the earlier ppo_mixed_arm (the arm reflex only) and ppo_mixed (neither) are kept beside it)."""
+DEMO_PUSHES: tuple[tuple[str, str, float, float], ...] = (
+    ("flat", "ss_mid", 90.0, 20.0), ("flat", "ss_mid", 270.0, 20.0), ("flat", "ds", 90.0, 20.0),
+    ("grass", "ss_mid", 90.0, 20.0),
+)
+"""(terrain, phase, direction deg, impulse N s) of the demo's pushes: 0.1-s lateral pushes of the
+benchmark's grid, at seed 0."""
 HELD_OUT_SEEDS = 20000
 """First evaluation seed: disjoint from the training envs' (0-3) and the training-time evaluation's
 (10000-10003)."""
@@ -83,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
     p.add_argument("--policy", type=Path, default=SHIPPED_POLICY, help="policy model.zip to compare")
     p.add_argument("--episodes", type=int, default=2, help="compare: episodes per terrain and controller")
-    p.add_argument("--no-policy", action="store_true", help="skip the policy comparison")
+    p.add_argument("--no-policy", action="store_true", help="skip the policy comparison and its pushes")
+    p.add_argument("--no-pushes", action="store_true", help="skip the pushes")
     args = p.parse_args(argv)
     single_threaded_blas()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -133,8 +143,52 @@ def main(argv: list[str] | None = None) -> int:
                     "--terrains", *terrains,
                     "--json", str(cmp_dir / "compare.json"), "--report", str(cmp_dir),
                 ])
+    if not args.no_pushes:
+        run_pushes(args.out / "pushes", None if args.no_policy else args.policy)
     return 0
 
 
+def run_pushes(folder: Path, policy: Path | None) -> Path:
+    """Each ``DEMO_PUSHES`` push on every kind (the policy's only with ``policy``); writes
+    ``pushes.json``, ``report.md`` and each kind's video of the first push. Returns the report."""
+    from eval._io import map_episodes
+    from eval.compare import kind_env_kwargs
+    from train.ppo import policy_env_kwargs
+
+    kinds = ("baseline", "rules", "policy") if policy is not None else ("baseline", "rules")
+    base = policy_env_kwargs(policy) if policy is not None else {}
+    folder.mkdir(parents=True, exist_ok=True)
+    tasks = [dict(kind=k, policy=str(policy), env_kwargs=kind_env_kwargs(k, base), terrain=t, phase=ph,
+                  direction_deg=d, duration=0.1, iters=0, seed=0, impulse=imp,
+                  video=str(folder / f"{k}.mp4") if i == 0 else None)
+             for k in kinds for i, (t, ph, d, imp) in enumerate(DEMO_PUSHES)]
+    survived = map_episodes(_push_trial, tasks, 2)
+    rows = [{**{k: v for k, v in t.items() if k not in ("env_kwargs", "iters")}, "survived": ok}
+            for t, ok in zip(tasks, survived)]
+    (folder / "pushes.json").write_text(json.dumps(rows, indent=2) + "\n")
+    lines = ["# 0.1-s pushes while walking: baseline, rules alone, policy (seed 0)", "",
+             "| terrain | phase | direction deg | impulse N s | " + " | ".join(kinds) + " |",
+             "|---" * (4 + len(kinds)) + "|"]
+    for i, (t, ph, d, imp) in enumerate(DEMO_PUSHES):
+        cells = ["survived" if rows[j * len(DEMO_PUSHES) + i]["survived"] else "**fell**"
+                 for j in range(len(kinds))]
+        lines.append(f"| {t} | {ph} | {d:g} | {imp:g} | " + " | ".join(cells) + " |")
+    lines += ["", "Videos of the first push: " + ", ".join(f"[{k}]({k}.mp4)" for k in kinds), ""]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines))
+    print(f"wrote {path}")
+    return path
+
+
+def _push_trial(task: dict) -> bool:
+    from eval import push_recovery
+
+    video = Path(task["video"]) if task["video"] else None
+    return push_recovery.survives(task, task["impulse"], video)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # run through the importable module, so that the worker processes find _push_trial in eval.demo
+    from eval import demo as _module
+
+    raise SystemExit(_module.main())
