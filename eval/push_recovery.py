@@ -73,7 +73,7 @@ def survives(task: dict[str, Any], impulse: float, video: Path | None = None) ->
     kw = make_kwargs({**task["env_kwargs"], "episode_seconds": t_push + RECOVERY_S})
     if video is not None:
         kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1],
-                  default_camera_config={"azimuth": 180.0})  # from behind: a lateral push shows
+                  default_camera_config={"azimuth": 180.0})  # from the front: a lateral push shows
     env = gym.make(env_id(task["terrain"]), **kw)
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     constant = kind_action(task["kind"], env)
