@@ -5,7 +5,8 @@
 Three panels over env steps: the training episodes' return (``rollout/ep_rew_mean``) and the
 evaluation callback's mean return; the fall rate of the training episodes per rollout
 (``walk/fall_rate``, with a moving average) and of the evaluation episodes; the mean absolute residual
-per action group (``walk/residual_abs/*``). A resumed run's event files are read together.
+per action group (``walk/residual_abs/*``); with a push task, the curriculum's largest push beside the
+fall rate (``curriculum/impulse_Ns``). A resumed run's event files are read together.
 """
 
 from __future__ import annotations
@@ -66,7 +67,12 @@ def plot(scalars: dict[str, tuple[np.ndarray, np.ndarray]], png: Path, title: st
         ax.plot(*scalars["eval/fall_rate"], "o-", label="evaluation episodes")
     ax.set_ylabel("fall rate")
     ax.set_ylim(-0.05, 1.05)
-    ax.legend(loc="upper right")
+    ax.legend(loc="upper left")
+    if "curriculum/impulse_Ns" in scalars:  # the push task's curriculum
+        twin = ax.twinx()
+        twin.plot(*scalars["curriculum/impulse_Ns"], "-", color="tab:red", label="curriculum: largest push")
+        twin.set_ylabel("largest push of the curriculum, N s", color="tab:red")
+        twin.legend(loc="upper right")
     ax = axes[2]
     for tag in sorted(t for t in scalars if t.startswith("walk/residual_abs/")):
         ax.plot(*scalars[tag], label=tag.rsplit("/", 1)[1])
