@@ -56,7 +56,7 @@ def obs_block(env: gym.Env, obs: np.ndarray, name: str) -> np.ndarray:
 # ---------------------------------------------------------------------------- registration
 def test_every_id_is_registered_lazily_with_a_time_limit():
     assert set(toro_gym.WALK_TERRAINS) == set(TERRAINS)
-    assert len(IDS) == 7
+    assert len(IDS) == 8
     for env_id in IDS:
         spec = gym.spec(env_id)
         assert spec.entry_point == "toro_gym.envs.walk:WalkEnv"
@@ -65,6 +65,8 @@ def test_every_id_is_registered_lazily_with_a_time_limit():
     assert gym.spec("toro_gym/WalkMattress-v0").kwargs == {"terrain": "mattress", "episode_seconds": 40.0}
     assert gym.spec("toro_gym/WalkFlat-v0").max_episode_steps == 1000
     assert gym.spec("toro_gym/WalkMixed-v0").kwargs == {"terrain": "mixed", "challenge": True}
+    push = gym.spec("toro_gym/WalkPush-v0")
+    assert push.max_episode_steps == 600 and push.kwargs["push_task"]["max_pushes"] == 3
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # re-registering would warn "Overriding environment"
         importlib.reload(toro_gym)
