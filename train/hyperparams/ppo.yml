@@ -44,3 +44,5 @@ toro_gym/WalkGrass-v0:
   <<: *walk
 toro_gym/WalkMattress-v0:
   <<: *walk
+toro_gym/WalkPush-v0:
+  <<: *walk
