@@ -138,7 +138,8 @@ def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``task`` has terrain, seed, kind (``KINDS``), policy (path), env_kwargs, seconds
-    (None = the env's default) and video (a path or None). Returns its metrics."""
+    (None = the env's default) and video (a path or None); optionally ``options`` (``reset``'s, e.g.
+    exact pushes) and ``camera`` (the video's ``default_camera_config``). Returns its metrics."""
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
@@ -150,13 +151,14 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     video = task["video"]
     # w_energy = 1: the energy reward term is then exactly -(sum |tau qdot| dt) / (m g 1 m/s)
     if video:
-        kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1])
+        kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1],
+                  default_camera_config=task.get("camera"))
     env = gym.make(env_id(task["terrain"]), record=True, w_energy=1.0, **make_kwargs(kw))
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     constant = kind_action(task["kind"], env)
     frame_every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
     frames = []
-    obs, info = env.reset(seed=task["seed"])
+    obs, info = env.reset(seed=task["seed"], options=task.get("options"))
     ret, energy_J, steps = 0.0, 0.0, 0
     done = False
     while not done:

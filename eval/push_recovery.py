@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from eval._io import map_episodes, single_threaded_blas
-from toro_gym import env_id
 
 PHASES: dict[str, tuple[str, float]] = {
     "ss_early": ("ss", 0.2), "ss_mid": ("ss", 0.5), "ss_late": ("ss", 0.8), "ds": ("ds", 0.5),
@@ -58,39 +57,18 @@ def push_time(terrain: str, phase: str) -> float:
 
 
 def survives(task: dict[str, Any], impulse: float, video: Path | None = None) -> bool:
-    """One trial of ``task``'s cell at ``impulse`` N s: no fall by ``RECOVERY_S`` after the push.
-    ``video``: also write the episode there (``eval.compare``'s video format)."""
-    import gymnasium as gym
-
-    import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
-    from eval.compare import VIDEO_FPS, VIDEO_SIZE, _policy, kind_action, save_video
-    from toro_gym.envs.vector import make_kwargs
+    """One trial of ``task``'s cell at ``impulse`` N s: no fall by ``RECOVERY_S`` after the push
+    (``eval.compare.run_episode`` with the push). ``video``: also write the episode there, seen from
+    the front (a lateral push shows)."""
+    from eval.compare import run_episode
 
     t_push = push_time(task["terrain"], task["phase"])
     force = impulse / task["duration"]
     angle = np.radians(task["direction_deg"])
     push = (t_push, force * np.cos(angle), force * np.sin(angle), task["duration"])
-    kw = make_kwargs({**task["env_kwargs"], "episode_seconds": t_push + RECOVERY_S})
-    if video is not None:
-        kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1],
-                  default_camera_config={"azimuth": 180.0})  # from the front: a lateral push shows
-    env = gym.make(env_id(task["terrain"]), **kw)
-    policy = _policy(task["policy"]) if task["kind"] == "policy" else None
-    constant = kind_action(task["kind"], env)
-    every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
-    obs, _ = env.reset(seed=task["seed"], options={"pushes": [push]})
-    fell, done, steps, frames = False, False, 0, []
-    while not done:
-        obs, _, terminated, truncated, info = env.step(constant if policy is None else policy.act(obs))
-        fell = bool(info["fell"])
-        done = terminated or truncated
-        steps += 1
-        if video is not None and (steps % every == 0 or done):
-            frames.append(env.render())
-    env.close()
-    if video is not None:
-        save_video(video, frames, VIDEO_FPS)
-    return not fell
+    episode = run_episode({**task, "seconds": t_push + RECOVERY_S, "options": {"pushes": [push]},
+                           "video": None if video is None else str(video), "camera": {"azimuth": 180.0}})
+    return not episode["fell"]
 
 
 def largest_push(task: dict[str, Any]) -> dict[str, Any]:

@@ -18,7 +18,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import toro_gym  # noqa: F401
 from toro_gym.envs.randomize import PushTaskConfig, curriculum_update, push_task_pushes
 from toro_gym.envs.walk import ACTION_NAMES, OBS_SIZE, UPPER_BODY_ACTIONS
 from toro_gym.sim import Push

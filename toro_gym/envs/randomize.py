@@ -87,21 +87,27 @@ class ChallengeConfig:
     def resolve(cls, value: bool | dict | ChallengeConfig | None) -> ChallengeConfig:
         """``True`` = :meth:`default`, ``False``/``None`` = all off, a dict overrides fields of
         :meth:`default` (unknown keys raise ``ValueError`` naming the valid ones)."""
-        if isinstance(value, cls):
-            return value
-        if value is None or value is False:
-            return cls()
-        if value is True:
-            return cls.default()
-        if isinstance(value, dict):
-            names = [f.name for f in dataclasses.fields(cls)]
-            bad = sorted(set(value) - set(names))
-            if bad:
-                raise ValueError(f"WalkEnv.challenge: unknown option(s) {bad}; valid: {names}")
-            return dataclasses.replace(cls.default(), **value)
-        raise ValueError(
-            f"WalkEnv.challenge = {value!r}: must be a bool, a dict of ChallengeConfig fields or one"
-        )
+        return _resolve(cls, value, cls.default(), cls(), "challenge")
+
+
+def _resolve(cls: type, value: Any, on: Any, off: Any, arg: str) -> Any:
+    """``WalkEnv``'s ``arg`` as a ``cls``: itself; ``True`` = ``on``; ``False``/``None`` = ``off``; a dict
+    overrides fields of ``on`` (JSON lists become tuples; unknown keys raise ``ValueError`` naming the
+    valid ones)."""
+    if isinstance(value, cls):
+        return value
+    if value is None or value is False:
+        return off
+    if value is True:
+        return on
+    if isinstance(value, dict):
+        names = [f.name for f in dataclasses.fields(cls)]
+        bad = sorted(set(value) - set(names))
+        if bad:
+            raise ValueError(f"WalkEnv.{arg}: unknown option(s) {bad}; valid: {names}")
+        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+        return dataclasses.replace(on, **fields)
+    raise ValueError(f"WalkEnv.{arg} = {value!r}: must be a bool, a dict of {cls.__name__} fields or one")
 
 
 def episode_config(base: SimConfig, challenge: ChallengeConfig, rng: np.random.Generator,
@@ -213,21 +219,7 @@ class PushTaskConfig:
     def resolve(cls, value: bool | dict | PushTaskConfig | None) -> PushTaskConfig | None:
         """``True`` = the defaults, ``False``/``None`` = no push task, a dict overrides fields of the
         defaults (unknown keys raise ``ValueError`` naming the valid ones)."""
-        if isinstance(value, cls):
-            return value
-        if value is None or value is False:
-            return None
-        if value is True:
-            return cls()
-        if isinstance(value, dict):
-            names = [f.name for f in dataclasses.fields(cls)]
-            bad = sorted(set(value) - set(names))
-            if bad:
-                raise ValueError(f"WalkEnv.push_task: unknown option(s) {bad}; valid: {names}")
-            fixed = {k: tuple(v) if k in _INTERVAL_KEYS else v for k, v in value.items()}  # JSON lists
-            return cls(**fixed)
-        raise ValueError(f"WalkEnv.push_task = {value!r}: must be a bool, a dict of PushTaskConfig fields "
-                         "or one")
+        return _resolve(cls, value, cls(), None, "push_task")
 
     def impulse(self, level: float) -> float:
         """The largest impulse at curriculum ``level``, N s."""

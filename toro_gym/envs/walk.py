@@ -290,7 +290,7 @@ class WalkEnv(gym.Env):
     | land_range      | 0.3     | [0, 0.9]                      | its relative range                       |
 
     ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
-    or two 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
+    to ``max_pushes`` 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
     ``PushTaskConfig.impulse(push_level)``, in place of the challenge's pushes. ``push_level`` is the
     curriculum's level, set between episodes with ``set_push_level`` (``train.ppo`` does it from the
     training episodes' survival rate, ``toro_gym.envs.randomize.curriculum_update``), and reported in
