@@ -130,10 +130,12 @@ def kind_action(kind: str, env) -> np.ndarray | None:
     return a
 
 
-def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any],
+                    overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env arguments of ``kind``: the policy run's for ``policy`` and ``baseline`` (the baseline's
-    zero action is the paper's controller whatever the ranges), ``RULES_ENV_KWARGS`` for ``rules``."""
-    return dict(RULES_ENV_KWARGS) if kind == "rules" else dict(policy_kwargs)
+    zero action is the paper's controller whatever the ranges), ``RULES_ENV_KWARGS`` for ``rules``;
+    ``overrides`` (``--env-kwargs``, e.g. ``{"base_estimator": "ideal"}``) replace them on every kind."""
+    return {**(RULES_ENV_KWARGS if kind == "rules" else policy_kwargs), **(overrides or {})}
 
 
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
@@ -258,10 +260,12 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
 
     if "policy" in kinds and policy is None:
         raise ValueError("compare: the kind 'policy' needs a policy path")
-    env_kwargs = {**(policy_env_kwargs(policy) if policy is not None else {}), **(env_overrides or {})}
+    policy_kwargs = policy_env_kwargs(policy) if policy is not None else {}
+    env_kwargs = kind_env_kwargs("policy", policy_kwargs, env_overrides)
     seeds = list(range(seeds_from, seeds_from + episodes))
-    tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), env_kwargs=kind_env_kwargs(k, env_kwargs),
-                  seconds=seconds, video=None) for t in terrains for k in kinds for s in seeds]
+    tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), seconds=seconds, video=None,
+                  env_kwargs=kind_env_kwargs(k, policy_kwargs, env_overrides))
+             for t in terrains for k in kinds for s in seeds]
     if video is not None:
         first = next((x for x in tasks if x["terrain"] == VIDEO_TERRAIN and x["kind"] == "policy"), None)
         if first is not None:

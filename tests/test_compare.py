@@ -265,3 +265,14 @@ def test_rules_kind_is_the_env_with_both_rules_at_gain_one():
     assert got["dcm_err_mean_mm"] == m["dcm_err_mean_mm"] and got["distance_m"] == m["distance_m"]
     assert got["dcm_err_mean_mm"] != out["mixed"]["baseline"]["per_episode"][0]["dcm_err_mean_mm"]
     assert list(out["mixed"]["paired"]) == ["baseline_vs_rules"]
+
+
+def test_env_overrides_reach_every_kind():
+    """``--env-kwargs`` (here the ground truth for the base) replaces the env arguments of the rules
+    kind too, not only the policy run's: its episode is then the ideal-estimator one."""
+    kw = dict(seconds=0.3, workers=1, terrains=("flat",), episodes=1, seeds_from=2, kinds=("rules",))
+    est = compare.compare(None, **kw)["flat"]["rules"]["per_episode"][0]
+    ideal = compare.compare(None, env_overrides={"base_estimator": "ideal"}, **kw)["flat"]["rules"]["per_episode"][0]
+    assert est["dcm_err_mean_mm"] != ideal["dcm_err_mean_mm"]
+    assert compare.kind_env_kwargs("rules", {"timing_range": 0.1}, {"base_estimator": "ideal"}) == {
+        **compare.RULES_ENV_KWARGS, "base_estimator": "ideal"}
