@@ -3,6 +3,7 @@
     python -m eval.compare --policy runs/ppo/model.zip --episodes 20 --json out/compare.json --report out/cmp
     python -m eval.compare --kinds baseline rules policy --policy P --terrains mixed --episodes 300 \
         --seeds-from 50000 --json out/mixed.json
+    python -m eval.compare --merge out/mixed_a.json out/mixed_b.json --json out/mixed.json
 
 Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id's default challenge
 settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
@@ -24,7 +25,9 @@ controllers run, each controller's ``distance_matched`` holds its falls on the s
 course both walked (:func:`distance_matched`); ``paired`` holds, for each pair of kinds run
 (``"baseline_vs_policy"``...), the seed-by-seed counts and McNemar's exact test (:func:`paired`); the
 resolved arguments go beside it
-(``<json>.config.json``). ``--report DIR`` writes ``report.md``, ``fall_rate.png``, ``distance.png`` and
+(``<json>.config.json``). Every episode depends on its seed and kind alone, so an evaluation split into
+runs (other seeds, other kinds, other sittings) merges into the single run's JSON (``--merge``,
+:func:`merge`). ``--report DIR`` writes ``report.md``, ``fall_rate.png``, ``distance.png`` and
 a video of one policy episode on the mixed course.
 """
 
@@ -278,12 +281,17 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
     for i, res in zip(order, map_episodes(run_episode, [tasks[i] for i in order], workers)):
         results[i] = res
+    return tabulate({t: {k: [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
+                         for k in kinds} for t in terrains})
+
+
+def tabulate(episodes: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, Any]:
+    """The JSON dict from each terrain's episodes per kind (the same seeds, in the same order, for
+    every kind of a terrain): each kind's :func:`summarize`, ``paired`` for each pair of kinds and,
+    with the baseline and the policy, their ``distance_matched``."""
     out: dict[str, Any] = {}
-    for t in terrains:
-        out[t] = {}
-        for k in kinds:
-            eps = [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
-            out[t][k] = summarize(eps)
+    for t, by_kind in episodes.items():
+        out[t] = {k: summarize(by_kind[k]) for k in KINDS if k in by_kind}
         ran = [k for k in KINDS if k in out[t]]
         out[t]["paired"] = {f"{a}_vs_{b}": paired(out[t][a]["per_episode"], out[t][b]["per_episode"])
                             for i, a in enumerate(ran) for b in ran[i + 1:]}
@@ -295,6 +303,30 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
                     "only_this_fell": dm[f"{k}_only_fell"],
                 }
     return out
+
+
+def merge(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """One comparison from several of the same setting (:func:`compare`'s JSON dicts): runs of other
+    seeds or other kinds, e.g. one evaluation split over sittings. Every episode depends on its seed and
+    kind alone, so the merge is the comparison a single run over the union would give. A seed in two
+    runs of one kind must have the same result in both; every kind of a terrain must end with the same
+    seeds (a ``ValueError`` names the terrain, the kind and the seeds missing)."""
+    pooled: dict[str, dict[str, dict[int, dict[str, Any]]]] = {}
+    for r in results:
+        for t, block in r.items():
+            for k in KINDS:
+                for e in block.get(k, {}).get("per_episode", []):
+                    got = pooled.setdefault(t, {}).setdefault(k, {}).setdefault(e["seed"], e)
+                    if got != e:
+                        raise ValueError(f"merge: {t} / {k} seed {e['seed']}: two runs disagree")
+    for t, by_kind in pooled.items():
+        seeds = set().union(*(set(v) for v in by_kind.values()))
+        for k, eps in by_kind.items():
+            if set(eps) != seeds:
+                raise ValueError(f"merge: {t} / {k} lacks seeds {sorted(seeds - set(eps))}: every kind of a "
+                                 "terrain needs the same seeds")
+    return tabulate({t: {k: [eps[s] for s in sorted(eps)] for k, eps in by_kind.items()}
+                     for t, by_kind in pooled.items()})
 
 
 # ---------------------------------------------------------------------------- report
@@ -417,7 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", type=Path, default=None,
                    help="model zip of train.ppo (or rl_zoo3); its VecNormalize statistics beside it (needed "
                    "for the kind 'policy')")
-    p.add_argument("--episodes", type=int, required=True, help="episodes (seeds) per terrain and controller")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes (seeds) per terrain and controller (required unless --merge)")
     p.add_argument("--seeds-from", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--terrains", nargs="+", default=list(WALK_TERRAINS), choices=WALK_TERRAINS,
                    help="terrains to run (default: all)")
@@ -433,12 +466,53 @@ def build_parser() -> argparse.ArgumentParser:
                    "'{\"weight_decades\": 0}' = timing-only")
     p.add_argument("--kinds", nargs="+", default=["baseline", "policy"], choices=KINDS,
                    help="controllers to run (default: baseline policy); 'rules' = the hand rules alone")
+    p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="JSON",
+                   help="run nothing: merge these comparisons of one setting (other seeds, other kinds, e.g. an "
+                   "evaluation split over sittings) into --json")
     return p
+
+
+def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
+    """``--merge``: :func:`merge` of the JSONs at ``paths`` (each with its ``.config.json``, whose
+    ``seconds``, ``env_overrides`` and, among the runs of the kind ``policy``, ``policy`` must agree),
+    written to ``out`` with its own config. Returns the merged dict."""
+    metas = []
+    for p in paths:
+        cfg = Path(f"{p}.config.json")
+        if not p.is_file() or not cfg.is_file():
+            raise SystemExit(f"--merge {p}: needs the file and its {cfg.name} beside it")
+        metas.append(json.loads(cfg.read_text()))
+    for key in ("seconds", "env_overrides"):
+        if len({json.dumps(m.get(key), sort_keys=True) for m in metas}) > 1:
+            raise SystemExit(f"--merge: the runs differ in {key!r}: {[m.get(key) for m in metas]}")
+    policies = {m["policy"] for m in metas if "policy" in m.get("kinds", [])}
+    if len(policies) > 1:
+        raise SystemExit(f"--merge: the runs of the kind 'policy' differ in 'policy': {sorted(policies)}")
+    try:
+        result = merge([json.loads(p.read_text()) for p in paths])
+    except ValueError as e:
+        raise SystemExit(f"--merge: {e}") from None
+    meta = {
+        "merged_from": [str(p) for p in paths], "policy": next(iter(policies), "None"),
+        "kinds": [k for k in KINDS if any(k in m.get("kinds", []) for m in metas)],
+        "seeds": {t: r[next(k for k in KINDS if k in r)]["seeds"] for t, r in result.items()},
+        "seconds": metas[0].get("seconds"), "env_overrides": metas[0].get("env_overrides"),
+        "configs": metas,
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    Path(f"{out}.config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.merge is not None:
+        _print_summary(merge_files(args.merge, args.json))
+        return 0
     single_threaded_blas()
+    if args.episodes is None:
+        raise SystemExit("--episodes is required (unless --merge)")
     if args.episodes < 1:
         raise SystemExit(f"--episodes {args.episodes}: must be >= 1")
     if args.workers < 1:
@@ -474,6 +548,14 @@ def main(argv: list[str] | None = None) -> int:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     Path(f"{args.json}.config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    _print_summary(result)
+    if args.report is not None:
+        found = [v for v in (video.with_suffix(".mp4"),) if v.exists()] if video else []
+        print(f"report: {write_report(result, args.report, meta, found[0] if found else None)}")
+    return 0
+
+
+def _print_summary(result: dict[str, Any]) -> None:
     for t, r in result.items():
         cols = [f"{k}: fall rate {r[k]['fall_rate']:.2f}, distance {r[k]['distance_m_mean']:.2f} m"
                 for k in KINDS if k in r]
@@ -482,10 +564,6 @@ def main(argv: list[str] | None = None) -> int:
             cols.append(f"on the common stretch: {r['baseline']['distance_matched']['fall_rate']:.2f} / "
                         f"{r['policy']['distance_matched']['fall_rate']:.2f}")
         print(f"{t:9s} " + "   ".join(cols))
-    if args.report is not None:
-        found = [v for v in (video.with_suffix(".mp4"),) if v.exists()] if video else []
-        print(f"report: {write_report(result, args.report, meta, found[0] if found else None)}")
-    return 0
 
 
 if __name__ == "__main__":

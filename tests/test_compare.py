@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -276,3 +277,36 @@ def test_env_overrides_reach_every_kind():
     assert est["dcm_err_mean_mm"] != ideal["dcm_err_mean_mm"]
     assert compare.kind_env_kwargs("rules", {"timing_range": 0.1}, {"base_estimator": "ideal"}) == {
         **compare.RULES_ENV_KWARGS, "base_estimator": "ideal"}
+
+
+def test_merge_of_a_split_evaluation_is_the_single_run(tmp_path):
+    """Runs of other seeds and other kinds merge into the comparison one run over the union gives; a
+    seed missing for one kind, or two runs disagreeing on a seed, is an error naming it; the CLI checks
+    that the runs share their setting."""
+    kw = dict(terrains=("flat",), seconds=0.3, workers=1)
+    whole = compare.compare(None, episodes=2, seeds_from=5, kinds=("baseline", "rules"), **kw)
+    a = compare.compare(None, episodes=1, seeds_from=5, kinds=("baseline", "rules"), **kw)
+    b = compare.compare(None, episodes=1, seeds_from=6, kinds=("baseline",), **kw)
+    c = compare.compare(None, episodes=1, seeds_from=6, kinds=("rules",), **kw)
+    assert compare.merge([c, a, b]) == whole
+    with pytest.raises(ValueError, match=r"flat / rules lacks seeds \[6\]"):
+        compare.merge([a, b])
+    bad = json.loads(json.dumps(b))
+    bad["flat"]["baseline"]["per_episode"][0]["fell"] = True
+    with pytest.raises(ValueError, match="seed 6: two runs disagree"):
+        compare.merge([b, bad, c, a])
+    paths = []
+    for name, args in (("a", ["--seeds-from", "5", "--kinds", "baseline", "rules"]),
+                       ("b", ["--seeds-from", "6", "--kinds", "baseline", "rules"])):
+        paths.append(tmp_path / f"{name}.json")
+        assert compare.main(["--episodes", "1", "--terrains", "flat", "--seconds", "0.3", "--workers", "1",
+                             "--json", str(paths[-1]), *args]) == 0
+    out = tmp_path / "merged.json"
+    assert compare.main(["--merge", *map(str, paths), "--json", str(out)]) == 0
+    assert json.loads(out.read_text()) == json.loads(json.dumps(whole))
+    assert json.loads(Path(f"{out}.config.json").read_text())["seeds"] == {"flat": [5, 6]}
+    other = tmp_path / "c.json"
+    assert compare.main(["--episodes", "1", "--terrains", "flat", "--seconds", "0.2", "--workers", "1",
+                         "--seeds-from", "7", "--kinds", "baseline", "--json", str(other)]) == 0
+    with pytest.raises(SystemExit, match="differ in 'seconds'"):
+        compare.main(["--merge", str(paths[0]), str(other), "--json", str(out)])
