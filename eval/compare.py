@@ -281,8 +281,9 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     order = sorted(range(len(tasks)), key=lambda i: tasks[i]["video"] is None)  # the slow one first
     for i, res in zip(order, map_episodes(run_episode, [tasks[i] for i in order], workers)):
         results[i] = res
-    return tabulate({t: {k: [r for task, r in zip(tasks, results) if task["terrain"] == t and task["kind"] == k]
-                         for k in kinds} for t in terrains})
+    done = list(zip(tasks, results))
+    return tabulate({t: {k: [r for x, r in done if x["terrain"] == t and x["kind"] == k] for k in kinds}
+                     for t in terrains})
 
 
 def tabulate(episodes: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, Any]:
@@ -467,8 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kinds", nargs="+", default=["baseline", "policy"], choices=KINDS,
                    help="controllers to run (default: baseline policy); 'rules' = the hand rules alone")
     p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="JSON",
-                   help="run nothing: merge these comparisons of one setting (other seeds, other kinds, e.g. an "
-                   "evaluation split over sittings) into --json")
+                   help="run nothing: merge these comparisons of one setting (other seeds, other kinds, "
+                   "e.g. an evaluation split over sittings) into --json")
     return p
 
 

@@ -273,7 +273,8 @@ def test_env_overrides_reach_every_kind():
     kind too, not only the policy run's: its episode is then the ideal-estimator one."""
     kw = dict(seconds=0.3, workers=1, terrains=("flat",), episodes=1, seeds_from=2, kinds=("rules",))
     est = compare.compare(None, **kw)["flat"]["rules"]["per_episode"][0]
-    ideal = compare.compare(None, env_overrides={"base_estimator": "ideal"}, **kw)["flat"]["rules"]["per_episode"][0]
+    ideal = compare.compare(None, env_overrides={"base_estimator": "ideal"}, **kw)
+    ideal = ideal["flat"]["rules"]["per_episode"][0]
     assert est["dcm_err_mean_mm"] != ideal["dcm_err_mean_mm"]
     assert compare.kind_env_kwargs("rules", {"timing_range": 0.1}, {"base_estimator": "ideal"}) == {
         **compare.RULES_ENV_KWARGS, "base_estimator": "ideal"}
