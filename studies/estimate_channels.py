@@ -23,20 +23,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
 CHANNELS = ("estimate", "height", "velocity", "velocity_z", "velocity_xy")
 """What the controller takes from the truth (``estimate``: nothing)."""
 SEEDS = (103, 104, 113, 119, 120, 122, 125, 126, 127, 128)
 """The tuning seeds of 100-131 where the rules fell on the estimator and not on the ground truth."""
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of pinocchio's ``(x, y, z, w)`` quaternion."""
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def _with_truth(loop, channel: str) -> None:
@@ -46,7 +39,10 @@ def _with_truth(loop, channel: str) -> None:
     if channel == "height":
         loop.q[2] = qpos[a + 2]
         return
-    R = _quat_matrix(loop.q[3:7])  # v[0:3] is the base's linear velocity in its own frame
+    x, y, z, w = loop.q[3:7]  # pinocchio's quaternion order; v[0:3] is in the base's own frame
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.array([w, x, y, z]))
+    R = R.reshape(3, 3)
     v_world = R @ loop.v[0:3]
     pick = {"velocity": slice(0, 3), "velocity_z": slice(2, 3), "velocity_xy": slice(0, 2)}[channel]
     v_world[pick] = qvel[dv : dv + 3][pick]

@@ -5,18 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-import toro_gym  # noqa: F401
-from studies.estimate_channels import _quat_matrix, _with_truth
-
-
-def test_quaternion_matrix_is_mujocos():
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        xyzw = rng.normal(size=4)
-        xyzw /= np.linalg.norm(xyzw)
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, np.r_[xyzw[3], xyzw[:3]])
-        np.testing.assert_allclose(_quat_matrix(xyzw), R.reshape(3, 3), atol=1e-12)
+import toro_gym  # noqa: F401  (registers the ids gym.make uses)
+from studies.estimate_channels import _with_truth
 
 
 @pytest.mark.parametrize("channel", ["height", "velocity", "velocity_z", "velocity_xy"])
@@ -28,7 +18,10 @@ def test_the_channel_is_the_truths_and_nothing_else_changes(channel):
     q, v = loop.q.copy(), loop.v.copy()
     _with_truth(loop, channel)
     a, dv = loop.bridge.qadr0, loop.bridge.dadr0
-    R = _quat_matrix(loop.q[3:7])
+    x, y, z, w = loop.q[3:7]
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.array([w, x, y, z]))
+    R = R.reshape(3, 3)
     truth_v, est_v, got = loop.data.qvel[dv:dv + 3], R @ v[0:3], R @ loop.v[0:3]
     keep = {"height": [], "velocity": [0, 1, 2], "velocity_z": [2], "velocity_xy": [0, 1]}[channel]
     for i in range(3):
