@@ -44,6 +44,7 @@ import numpy as np
 
 from eval._io import emit_json, map_episodes
 from eval.compare import wilson_interval
+from toro_gym.command import Landing
 from toro_gym.constants import FOOT_WIDTH, LEFT
 from toro_gym.metrics import cos_tilt, tilt_deg
 from toro_gym.rules import ArmReflexConfig
@@ -86,7 +87,8 @@ class Variant:
     cut_swing_error: float = 0.0
     """Put the swing foot down within ``CUT_LANDING_S`` (``WalkingReference.cut_swing``, the short way
     down) once the DCM error towards it (:func:`inward_error`) exceeds this, m, at most once per swing
-    (:func:`cut_swing_target`); 0 = off. A call on the planner, not an action of the env."""
+    (:func:`cut_swing_target`); 0 = off. A ``Command.landing`` sent beside the env's action, not an
+    action of the env."""
     cut_sole_tilt_deg: float = 0.0
     """Cut the swing (as ``cut_swing_error`` does) once the stance sole's z axis tilts more than this
     from the world vertical, deg, instead of on the DCM error (sloped ground counts as well as a sole
@@ -424,33 +426,34 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
         if v.dcm_foothold_gain:
             tau = None
             if v.dcm_foothold_predict:
-                tau = next((td - t for _, td, _ in loop.reference.single_support_intervals() if td > t), 0.0)
+                tau = next((st.touchdown - t for st in loop.state.steps if st.touchdown > t), 0.0)
             action[foothold] = dcm_foothold_action(err, v.dcm_foothold_gain, u.step_range, tau, loop.state.b)
         ask: float | None = None  # the timing rule's t_ss action this step (None: nothing to say)
         if v.dcm_timing_scale and (single or not v.inward_timing):
             rule_err = np.array([max(0.0, towards), 0.0]) if v.inward_timing else err
             ask = dcm_timing_action(rule_err, v.dcm_timing_scale, v.dcm_timing_deadzone)
         if v.cut_swing_error or v.cut_sole_tilt_deg:
-            ref = loop.reference
-            k = next((k for lo, td, k in ref.single_support_intervals() if lo <= t < td - CUT_LANDING_S),
-                     None)
-            step = ref.footsteps[k] if k is not None else None
+            step = next((st for st in loop.state.steps if st.lift_off <= t < st.touchdown - CUT_LANDING_S),
+                        None)
             if v.cut_sole_tilt_deg and step is not None:
-                sole = loop.data.site_xmat[loop.sole_site_ids[1 - step.foot]]
-                trigger = tilt_deg(cos_tilt(sole)) > v.cut_sole_tilt_deg
+                # the stance sole's z axis from the kinematics at the estimated base state
+                trigger = tilt_deg(float(loop.state.feet_R[1 - step.foot][2, 2])) > v.cut_sole_tilt_deg
             else:
                 trigger = towards > v.cut_swing_error
-            if step is not None and k not in cut and trigger:
+            if step is not None and step.index not in cut and trigger:
                 anchor = None
                 if v.cut_capture:
                     anchor = (info["com_pos"], info["dcm"])
-                    capture = ref.capture_foothold(t, t + CUT_LANDING_S, anchor, step.pose.pos[:2])
-                    stance_y = ref.plan.feet_before(k)[1 - step.foot].y
-                    target = capture_target(capture, stance_y, step.foot)
+                    capture = loop.state.capture_foothold(t + CUT_LANDING_S, anchor,
+                                                          np.array(step.foothold[:2]))
+                    target = capture_target(capture, step.stance[1], step.foot)
                 else:
-                    target = cut_swing_target(loop.state.plan.foot_pos[step.foot, :2], step.pose.pos[:2], err)
-                if ref.cut_swing(t, t + CUT_LANDING_S, target, anchor):
-                    cut.add(k)
+                    target = cut_swing_target(loop.state.plan.foot_pos[step.foot, :2],
+                                              np.array(step.foothold[:2]), err)
+                anchor = None if anchor is None else tuple(tuple(float(x) for x in a) for a in anchor)
+                landing = Landing(t + CUT_LANDING_S, (float(target[0]), float(target[1])), anchor)
+                loop.command(dataclasses.replace(loop.last_command, landing=landing))
+                cut.add(step.index)
         if v.tilt_reflex_deg:
             torso_z = loop.state.R_torso[:, 2]
             ask, action[foothold] = tilt_reflex_action(torso_z, v.tilt_reflex_deg,

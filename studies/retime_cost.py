@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from eval._io import emit_json
+from toro_gym.command import Landing
 from toro_gym.metrics import cos_tilt, tilt_deg
 from toro_gym.terrain import TERRAINS
 
@@ -57,11 +59,10 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     u = env.unwrapped
     env.reset(seed=seed)
     loop = u.loop
-    swings = loop.reference.single_support_intervals()
+    swings = loop.state.steps
     if not 0 <= step < len(swings):
         raise ValueError(f"retime_cost: step = {step}: must be in [0, {len(swings) - 1}] on {terrain}")
-    lo, td0, k = swings[step]
-    foot = loop.reference.footsteps[k].foot
+    lo, td0, foot = swings[step].lift_off, swings[step].touchdown, swings[step].foot
     t_on = lo + at * (td0 - lo)
     a = np.zeros(len(u.action_names))
     i_tss = u.action_names.index("t_ss")
@@ -70,11 +71,11 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
     shots: list[np.ndarray] = []
     done = terminated = False
     while not done:
-        td = loop.reference.single_support_intervals()[step][1]
+        td = loop.state.steps[step].touchdown
         if cut_s is not None and t_on <= loop.t < td and loop.t + cut_s < td:
-            planned = loop.reference.footsteps[k].pose.pos
-            loop.reference.cut_swing(loop.t, loop.t + cut_s, (loop.state.plan.foot_pos[foot, 0], planned[1]))
-            td = loop.reference.single_support_intervals()[step][1]
+            xy = (float(loop.state.plan.foot_pos[foot, 0]), loop.state.steps[step].foothold[1])
+            loop.command(replace(loop.last_command, landing=Landing(loop.t + cut_s, xy)))
+            td = loop.state.steps[step].touchdown
         a[i_tss] = action if t_on <= loop.t < td else 0.0
         _, _, terminated, truncated, info = env.step(a)
         done = terminated or truncated
@@ -89,10 +90,9 @@ def retime_case(terrain: str, at: float, action: float, step: int = 3, seed: int
             err = max(err, float(np.hypot(*(info["dcm"] - info["dcm_ref"])[:2])))
             if loop.t < td:
                 acc = max(acc, float(np.abs(loop.state.plan.foot_acc[foot]).max()))
-    ref = loop.reference
     times = np.arange(t_on, min(td0 + 1.5, loop.t), 0.001)
-    vrp = ref.sample_many(times)["vrp"][:, :2]
-    nt, nv = ref.nominal_vrp_knots
+    vrp = loop.state.vrp_path(times)[:, :2]
+    nt, nv = loop.state.nominal_vrp_knots()
     nominal = np.stack([np.interp(times, nt, nv[:, d]) for d in range(2)], axis=1)
     vrp_dev = float(np.sqrt(((vrp - nominal) ** 2).sum(axis=1)).max()) if len(times) else 0.0
     env.close()

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from toro_gym.command import Command
+from toro_gym.command import Command, Landing, StepPlan
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.rules import dcm_stepping
 from toro_gym.scenarios import default_config
@@ -37,6 +37,22 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_command_rejects_bad_fields_by_name(kwargs, field):
     with pytest.raises(ValueError, match=re.escape(f"Command.{field}")):
         Command(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        (dict(t_land=0.0, foothold=(0.1, 0.1)), "t_land"),
+        (dict(t_land=1.0, foothold=(0.1,)), "foothold"),
+        (dict(t_land=1.0, foothold=(0.1, float("nan"))), "foothold"),
+        (dict(t_land=1.0, foothold=(0.1, 0.1), anchor=((0.0, 0.0, 0.9),)), "anchor"),
+    ],
+)
+def test_landing_rejects_bad_fields_by_name(kwargs, field):
+    with pytest.raises(ValueError, match=re.escape(f"Landing.{field}")):
+        Landing(**kwargs)
+    with pytest.raises(ValueError, match=re.escape("Command.landing")):
+        Command(landing=(1.0, (0.1, 0.1)))
 
 
 def _run(loop: ClosedLoop, ticks: int, cmd: Command | None = None) -> np.ndarray:
@@ -75,6 +91,51 @@ def test_command_reaches_the_planner_mpc_and_posture():
     assert loop.reference.revision == revision
     with pytest.raises(ValueError, match="unknown joint 'left_knee'; valid: "):
         loop.command(Command(posture=(("left_knee", 0.1),)))
+
+
+def test_loop_state_steps_are_the_plan_in_force():
+    """``LoopState.steps`` against the planner's own schedule and footholds, before and after a replan
+    (which moves every later touchdown and foothold)."""
+    loop = ClosedLoop(default_config("flat", 8.0), 0)
+    ref = loop.reference
+
+    def expected():
+        out = []
+        for lo, td, k in ref.single_support_intervals():
+            step = ref.footsteps[k]
+            stance = ref.plan.feet_before(k)[1 - step.foot]
+            out.append(StepPlan(k, step.foot, lo, td, tuple(step.pose.pos), tuple(stance.pos)))
+        return tuple(out)
+
+    assert loop.state.steps == expected() and len(expected()) > 2
+    for _ in range(1200):
+        loop.tick()
+    before = loop.state.steps
+    loop.command(Command(t_ss=0.9, step_offset=(0.03, 0.0)))
+    assert loop.state.steps == expected() and loop.state.steps != before
+    assert loop.state.steps[-1].touchdown > before[-1].touchdown
+
+
+def test_landing_command_is_the_planners_cut_state_for_state():
+    """``Command(landing=...)`` is ``WalkingReference.cut_swing`` at that tick, applied once: the same
+    simulator state as the planner called directly, and holding the command changes nothing more."""
+    cfg = default_config("flat", 8.0)
+    loops = [ClosedLoop(cfg, 0), ClosedLoop(cfg, 0)]
+    for loop in loops:
+        while not (loop.state.steps[1].lift_off + 0.1 <= loop.t):
+            loop.tick()
+    step = loops[0].state.steps[1]
+    t_land, xy = loops[0].t + 0.12, (step.foothold[0] - 0.05, step.foothold[1])
+    landing = Landing(t_land, xy)
+    assert loops[1].reference.cut_swing(loops[1].t, t_land, xy)
+    for k in range(1000):
+        if k % 20 == 0:
+            loops[0].command(Command(landing=landing))
+        for loop in loops:
+            loop.tick()
+    np.testing.assert_array_equal(loops[0].data.qpos, loops[1].data.qpos)
+    assert loops[0].state.steps[1].touchdown == pytest.approx(t_land)
+    assert loops[0].state.steps[1].foothold[:2] == pytest.approx(xy)
 
 
 def test_loop_state_agrees_with_the_simulator_under_the_ideal_estimator():
@@ -130,10 +191,13 @@ def test_dcm_stepping_rule_closed_form():
 
 
 def test_no_attribute_chain_into_the_loops_parts_outside_sim():
-    """The env, the rules and eval's commands reach the loop through ``command`` and ``state`` only."""
+    """The env, the rules, eval's commands and the studies reach the loop through ``command`` and
+    ``state`` only."""
     chain = re.compile(r"\bloop\.(reference|mpc|wbc|dyn|sample|kf|ft_wrench|bridge|q|v|x_momentum)\b")
+    # studies.estimate_channels overwrites the controller's base state with the truth: a diagnostic
+    studies = [f for f in ROOT.glob("studies/*.py") if f.name != "estimate_channels.py"]
     files = [*ROOT.glob("toro_gym/envs/*.py"), *ROOT.glob("toro_gym/rules/*.py"), *ROOT.glob("eval/*.py"),
-             ROOT / "toro_gym/metrics.py"]
+             *studies, ROOT / "toro_gym/metrics.py"]
     hits = [f"{f.relative_to(ROOT)}:{i}: {line.strip()}" for f in files
             for i, line in enumerate(f.read_text().splitlines(), 1) if chain.search(line)]
     assert not hits, "\n".join(hits)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,6 +36,44 @@ MAX_PHASE_TIME = 10.0
 """Largest single- or double-support time a command may set, s."""
 MAX_STEP_OFFSET = 0.5
 """Largest foothold offset a command may set per axis, m."""
+
+
+@dataclass(frozen=True)
+class Landing:
+    """Put the swing foot in the air down early (``WalkingReference.cut_swing``): it lands at ``t_land``
+    (s, simulated time) on ``foothold`` ((x, y), m, world; the step's planned height and orientation),
+    each coordinate along one quintic from its current value, rate and second rate, so the foot stays
+    C^2; the single support ends then and every later phase moves with it. ``anchor`` = (CoM, DCM)
+    (m, world; the measured state): the horizontal reference restarts from it (a capture step, see
+    :meth:`LoopState.capture_foothold`); None: from the plan's own state. The planner refuses (and
+    nothing changes) unless a swing is in the air, not cut already, and ``t_land`` is after now and
+    before its planned touchdown. Not in the paper."""
+
+    t_land: float
+    foothold: tuple[float, float]
+    anchor: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+    def __post_init__(self) -> None:
+        o = "Landing"
+        check_range(o, "t_land", self.t_land, 0.0, 1e4, "s", lo_open=True)
+        if len(self.foothold) != 2 or not all(math.isfinite(x) for x in self.foothold):
+            raise ValueError(f"{o}.foothold = {self.foothold!r}: must be (x, y), 2 finite numbers, m")
+        if self.anchor is not None and (len(self.anchor) != 2 or any(
+                len(a) != 3 or not all(math.isfinite(x) for x in a) for a in self.anchor)):
+            raise ValueError(f"{o}.anchor = {self.anchor!r}: must be (CoM, DCM), two finite 3-vectors, m")
+
+
+class StepPlan(NamedTuple):
+    """One step of the walking plan in force: ``foot`` (``LEFT`` / ``RIGHT``) swings from ``lift_off`` to
+    ``touchdown`` (s) onto ``foothold`` while the other foot stands on ``stance`` ((x, y, z), m, world)."""
+
+    index: int
+    """The step's index in the plan."""
+    foot: int
+    lift_off: float
+    touchdown: float
+    foothold: tuple[float, float, float]
+    stance: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -66,6 +105,9 @@ class Command:
     posture: tuple[tuple[str, float], ...] = ()
     """(joint name, reference, rad) pairs of the posture task; every posture joint not named keeps its
     standing reference."""
+    landing: Landing | None = None
+    """Put the swing foot in the air down early (:class:`Landing`), once: the planner acts when the
+    value changes to one that is not None."""
 
     def __post_init__(self) -> None:
         o = "Command"
@@ -82,6 +124,8 @@ class Command:
                              f"group {WEIGHT_GROUPS}")
         for group, value in zip(WEIGHT_GROUPS, self.mpc_weights):
             check_range(o, f"mpc_weights[{group!r}]", value, 0.0, 1e6, lo_open=group == "effort")
+        if self.landing is not None and not isinstance(self.landing, Landing):
+            raise ValueError(f"{o}.landing = {self.landing!r}: must be a Landing or None")
         for pair in self.posture:
             if len(pair) != 2 or not isinstance(pair[0], str):
                 raise ValueError(f"{o}.posture: {pair!r} must be a (joint name, reference) pair")
@@ -132,10 +176,14 @@ class LoopState:
         estimator's F/T contact estimate; False under the ideal estimator); ``joint_axes`` (nj, 3);
         ``plan`` (the planner's
         ``ReferenceSample``: its CoM, DCM, VRP, feet, ``contact`` and ``contact_weight``, ``phase``),
-        ``single_support``; ``com_ref`` (3, 3) the CoM position, velocity and acceleration the WBC
+        ``single_support``, ``steps`` (the plan's :class:`StepPlan` records, rebuilt when it changes);
+        ``com_ref`` (3, 3) the CoM position, velocity and acceleration the WBC
         tracked (the MPC's, else the plan's), ``f_grf_d`` (2, 6) the MPC's wrenches (zeros without
         it); the WBC's ``tau`` (joint order), ``f_grf``, ``qp_nonoptimal``, ``clipped``;
         ``controller_us``, ``qp_us``.
+
+    Queries of the plan in force: :meth:`vrp_path`, :meth:`nominal_vrp_knots`,
+    :meth:`capture_foothold`.
     """
 
     def __init__(self, loop) -> None:
@@ -189,6 +237,8 @@ class LoopState:
                            "axes": _readonly(self._axes)},
         }
         self._tick_of = dict.fromkeys(self._views, -1)  # the tick each group was last computed for
+        self._steps: tuple[StepPlan, ...] = ()
+        self._steps_revision = -1
         self._torso_joint = loop.pin_model.getJointId("torso_yaw")
         self._axis_cols = 6 + np.arange(len(self.joint_names))
 
@@ -204,6 +254,40 @@ class LoopState:
     def single_support(self) -> bool:
         """The plan is in single support."""
         return bool(self._reference.schedule.kinds[self.plan.phase_index] == SS)
+
+    @property
+    def steps(self) -> tuple[StepPlan, ...]:
+        """Every single support of the plan in force, in time order (:class:`StepPlan`)."""
+        ref = self._reference
+        if self._steps_revision != ref.revision:
+            plan = ref.plan
+            feet, stance = list(plan.initial), []
+            for step in plan.steps:  # the other foot's pose while each step swings
+                stance.append(feet[1 - step.foot])
+                feet[step.foot] = step.pose
+            self._steps = tuple(
+                StepPlan(k, int(plan.steps[k].foot), float(lift_off), float(touchdown),
+                         tuple(float(x) for x in plan.steps[k].pose.pos),
+                         tuple(float(x) for x in stance[k].pos))
+                for lift_off, touchdown, k in ref.single_support_intervals())
+            self._steps_revision = ref.revision
+        return self._steps
+
+    def vrp_path(self, times: np.ndarray) -> np.ndarray:
+        """The plan's VRP at ``times`` (s), (n, 3), m (the plan in force now, replans included)."""
+        return self._reference.sample_many(times)["vrp"]
+
+    def nominal_vrp_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, values (K, 3))`` of the VRP that the plan's footholds and timing give without the
+        replans' transients (``WalkingReference.nominal_vrp_knots``)."""
+        return self._reference.nominal_vrp_knots
+
+    def capture_foothold(self, t_land: float, anchor: tuple[np.ndarray, np.ndarray],
+                         target_xy: np.ndarray) -> np.ndarray:
+        """Where a :class:`Landing` at ``t_land`` with ``anchor`` (measured CoM, DCM) should put the swing
+        foot so that the new plan needs no new VRP transient (``WalkingReference.capture_foothold``),
+        world (x, y), m; ``target_xy`` if the swing cannot be cut."""
+        return self._reference.capture_foothold(self.t, t_land, anchor, target_xy)
 
     def _refresh(self, group: str) -> dict[str, np.ndarray]:
         """The read-only views of ``group``, computed first if this tick has not yet."""

@@ -304,8 +304,9 @@ class ClosedLoop:
     def command(self, cmd: Command) -> None:
         """Apply ``cmd``: the only way the outside changes the planner, the MPC weights and the
         posture references. Timing and footholds are rounded to 1 ms and 1 mm, and the reference
-        is replanned only when the rounded values change; an unknown posture joint raises
-        ``ValueError`` listing the valid ones."""
+        is replanned only when the rounded values change; a ``landing`` cuts the swing in the air when it
+        changes to one that is not None; an unknown posture joint raises ``ValueError`` listing the
+        valid ones."""
         t_ss = self._t_nominal[0] if cmd.t_ss is None else cmd.t_ss
         t_ds = self._t_nominal[1] if cmd.t_ds is None else cmd.t_ds
         n_cmd = np.rint(np.array([t_ss, t_ds]) / CONTROL_DT).astype(int)
@@ -321,6 +322,9 @@ class ClosedLoop:
             self._n_cmd = n_cmd
             self._offset_cmd = offset
             self._current_cmd = current
+        landing = cmd.landing
+        if landing is not None and landing != self.last_command.landing:
+            self.reference.cut_swing(self.t, landing.t_land, landing.foothold, landing.anchor)
         if self.mpc is not None:
             self.mpc.mpc.set_weights(**dict(zip(WEIGHT_GROUPS, cmd.mpc_weights)))
         ref = self.wbc.q_pose_ref
