@@ -89,15 +89,33 @@ def _self_contacts(mj: mujoco.MjModel, pose: dict[str, float]) -> list[tuple[str
             for c in d.contact[:d.ncon]]
 
 
-def test_the_arms_collide_with_the_body_and_nothing_else_does(models):
+def _collide(mj: mujoco.MjModel, g1: int, g2: int) -> bool:
+    """MuJoCo's contype / conaffinity test for a pair of geoms."""
+    ct, ca = mj.geom_contype, mj.geom_conaffinity
+    return bool(ct[g1] & ca[g2] or ct[g2] & ca[g1])
+
+
+def test_the_arms_hit_the_body_and_the_legs_each_other_and_nothing_else_does(models):
     mj, _, _ = models
     assert _self_contacts(mj, {}) == []  # the standing pose is clear
     lo = mj.jnt_range[mj.joint("right_shoulder_roll").id][0]
     inward = _self_contacts(mj, {"right_shoulder_roll": lo})  # the roll range lets the arm into the trunk
     arm, trunk = {"right_upper_arm", "right_forearm", "right_hand"}, {"pelvis", "torso"}
     assert inward and all(len(set(pair) & arm) == 1 and len(set(pair) & trunk) == 1 for pair in inward)
-    # the thighs crossed: the legs pass through each other as before (only the arms got the extra bit)
-    assert _self_contacts(mj, {"left_hip_roll": -0.6, "right_hip_roll": 0.6}) == []
+    # the thighs crossed: the left leg's geoms against the right leg's, nothing else
+    legs = {s: {f"{s}_{b}" for b in ("thigh", "shank", "foot")} for s in ("left", "right")}
+    crossed = _self_contacts(mj, {"left_hip_roll": -0.6, "right_hip_roll": 0.6})
+    assert crossed and all(len(set(pair) & legs["left"]) == 1 and len(set(pair) & legs["right"]) == 1
+                           for pair in crossed)
+    # a swing foot crossing in front of the stance foot: the soles meet
+    soles = _self_contacts(mj, {"left_hip_roll": -0.35, "left_knee": 0.3, "left_hip_pitch": -0.15})
+    assert ("left_foot", "right_foot") in soles
+    # by construction: every left-right pair of leg geoms can collide, no pair within one leg can
+    geoms = {s: [g for g in range(mj.ngeom) if mj.body(mj.geom_bodyid[g]).name in legs[s]
+                 and mj.geom_contype[g]] for s in legs}
+    assert len(geoms["left"]) == len(geoms["right"]) == 3
+    assert all(_collide(mj, a, b) for a in geoms["left"] for b in geoms["right"])
+    assert not any(_collide(mj, a, b) for s in legs for a in geoms[s] for b in geoms[s])
 
 
 def test_mujoco_and_pinocchio_agree(models):

@@ -84,11 +84,21 @@ def joint(name: str, axis, spec) -> str:
 # Collision bits: the terrain has contype 0, conaffinity 1, so every robot geom with contype bit 1
 # touches the ground. Bit 2 lets the arms (conaffinity 2) hit the trunk, head and legs (contype 3),
 # so that an arm swinging towards the body (the arm reflex) is stopped by it rather than passing
-# through a thigh; nothing else collides with the robot itself.
+# through a thigh. Bits 4 and 8 mark the left and the right leg (thigh, shank, sole): each leg's
+# geoms have their own bit in contype and the other leg's in conaffinity, so the legs collide with
+# each other (a swing foot crossing in front of the stance leg, a thigh pressed against the other)
+# and a leg never with itself; nothing else collides with the robot itself.
 COL = 'contype="1" conaffinity="0"'
 BODY_COL = 'contype="3" conaffinity="0"'
 ARM_COL = 'contype="1" conaffinity="2"'
 VIS = 'contype="0" conaffinity="0" group="1"'
+LEG_BIT = {"left": 4, "right": 8}
+
+
+def leg_col(side: str, base: int) -> str:
+    """The collision bits of a ``side`` leg geom whose contype without the leg bits is ``base``."""
+    other = LEG_BIT["right" if side == "left" else "left"]
+    return f'contype="{base | LEG_BIT[side]}" conaffinity="{other}"'
 
 
 def leg(side: str, sgn: float) -> str:
@@ -107,11 +117,11 @@ def leg(side: str, sgn: float) -> str:
           <body name="{s}_thigh" pos="0 0 0">
             {L['hip_pitch']}
             {inertial((0, 0, -0.17), 6.5, cyl_inertia(6.5, 0.07, THIGH))}
-            <geom type="capsule" fromto="0 0 -0.03 0 0 {-THIGH + 0.05}" size="0.065" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
+            <geom name="{s}_thigh" type="capsule" fromto="0 0 -0.03 0 0 {-THIGH + 0.05}" size="0.065" {leg_col(s, 3)} rgba="0.8 0.8 0.82 1"/>
             <body name="{s}_shank" pos="0 0 {-THIGH}">
               {L['knee']}
               {inertial((0, 0, -0.16), 3.8, cyl_inertia(3.8, 0.055, SHANK))}
-              <geom type="capsule" fromto="0 0 -0.03 0 0 {-SHANK + 0.06}" size="0.05" {BODY_COL} rgba="0.8 0.8 0.82 1"/>
+              <geom name="{s}_shank" type="capsule" fromto="0 0 -0.03 0 0 {-SHANK + 0.06}" size="0.05" {leg_col(s, 3)} rgba="0.8 0.8 0.82 1"/>
               <body name="{s}_ankle_pitch_link" pos="0 0 {-SHANK}">
                 {L['ankle_pitch']}
                 {inertial((0, 0, 0), 0.6, box_inertia(0.6, 0.06, 0.06, 0.06))}
@@ -122,7 +132,7 @@ def leg(side: str, sgn: float) -> str:
                   <site name="{s}_ankle_ft" pos="0 0 0" size="0.01"/>
                   <site name="{s}_sole" pos="{SOLE_DX} 0 {-ANKLE_H}" size="0.01"/>
                   <geom name="{s}_sole" type="box" size="{FOOT_L / 2} {FOOT_W / 2} {SOLE_T / 2}"
-                        pos="{SOLE_DX} 0 {-ANKLE_H + SOLE_T / 2}" {COL} condim="3" friction="0.1 0.005 0.0001"
+                        pos="{SOLE_DX} 0 {-ANKLE_H + SOLE_T / 2}" {leg_col(s, 1)} condim="3" friction="0.1 0.005 0.0001"
                         rgba="0.2 0.2 0.25 1"/>
                   <geom type="box" size="0.06 0.045 0.03" pos="0.0 0 -0.03" {VIS} rgba="0.3 0.3 0.35 1"/>
                 </body>

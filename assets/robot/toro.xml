@@ -27,11 +27,11 @@
           <body name="left_thigh" pos="0 0 0">
             <joint name="left_hip_pitch" axis="0 1 0" range="-2 0.7" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
             <inertial pos="0 0 -0.17" mass="6.5" diaginertia="0.103512 0.103512 0.015925"/>
-            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+            <geom name="left_thigh" type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="7" conaffinity="8" rgba="0.8 0.8 0.82 1"/>
             <body name="left_shank" pos="0 0 -0.42">
               <joint name="left_knee" axis="0 1 0" range="0 2.4" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
               <inertial pos="0 0 -0.16" mass="3.8" diaginertia="0.0587337 0.0587337 0.0057475"/>
-              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom name="left_shank" type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="7" conaffinity="8" rgba="0.8 0.8 0.82 1"/>
               <body name="left_ankle_pitch_link" pos="0 0 -0.42">
                 <joint name="left_ankle_pitch" axis="0 1 0" range="-1 0.8" armature="0.05" damping="0.5" actuatorfrcrange="-130 130"/>
                 <inertial pos="0 0 0" mass="0.6" diaginertia="0.00036 0.00036 0.00036"/>
@@ -42,7 +42,7 @@
                   <site name="left_ankle_ft" pos="0 0 0" size="0.01"/>
                   <site name="left_sole" pos="0.03 0 -0.09" size="0.01"/>
                   <geom name="left_sole" type="box" size="0.11 0.06 0.015"
-                        pos="0.03 0 -0.075" contype="1" conaffinity="0" condim="3" friction="0.1 0.005 0.0001"
+                        pos="0.03 0 -0.075" contype="5" conaffinity="8" condim="3" friction="0.1 0.005 0.0001"
                         rgba="0.2 0.2 0.25 1"/>
                   <geom type="box" size="0.06 0.045 0.03" pos="0.0 0 -0.03" contype="0" conaffinity="0" group="1" rgba="0.3 0.3 0.35 1"/>
                 </body>
@@ -63,11 +63,11 @@
           <body name="right_thigh" pos="0 0 0">
             <joint name="right_hip_pitch" axis="0 1 0" range="-2 0.7" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
             <inertial pos="0 0 -0.17" mass="6.5" diaginertia="0.103512 0.103512 0.015925"/>
-            <geom type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+            <geom name="right_thigh" type="capsule" fromto="0 0 -0.03 0 0 -0.37" size="0.065" contype="11" conaffinity="4" rgba="0.8 0.8 0.82 1"/>
             <body name="right_shank" pos="0 0 -0.42">
               <joint name="right_knee" axis="0 1 0" range="0 2.4" armature="0.08" damping="0.5" actuatorfrcrange="-180 180"/>
               <inertial pos="0 0 -0.16" mass="3.8" diaginertia="0.0587337 0.0587337 0.0057475"/>
-              <geom type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="3" conaffinity="0" rgba="0.8 0.8 0.82 1"/>
+              <geom name="right_shank" type="capsule" fromto="0 0 -0.03 0 0 -0.36" size="0.05" contype="11" conaffinity="4" rgba="0.8 0.8 0.82 1"/>
               <body name="right_ankle_pitch_link" pos="0 0 -0.42">
                 <joint name="right_ankle_pitch" axis="0 1 0" range="-1 0.8" armature="0.05" damping="0.5" actuatorfrcrange="-130 130"/>
                 <inertial pos="0 0 0" mass="0.6" diaginertia="0.00036 0.00036 0.00036"/>
@@ -78,7 +78,7 @@
                   <site name="right_ankle_ft" pos="0 0 0" size="0.01"/>
                   <site name="right_sole" pos="0.03 0 -0.09" size="0.01"/>
                   <geom name="right_sole" type="box" size="0.11 0.06 0.015"
-                        pos="0.03 0 -0.075" contype="1" conaffinity="0" condim="3" friction="0.1 0.005 0.0001"
+                        pos="0.03 0 -0.075" contype="9" conaffinity="4" condim="3" friction="0.1 0.005 0.0001"
                         rgba="0.2 0.2 0.25 1"/>
                   <geom type="box" size="0.06 0.045 0.03" pos="0.0 0 -0.03" contype="0" conaffinity="0" group="1" rgba="0.3 0.3 0.35 1"/>
                 </body>
