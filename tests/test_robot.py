@@ -10,7 +10,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from toro_gym import ROBOT_XML
-from toro_gym.constants import FOOT_SITES, HEIGHT, NECK_JOINTS, TORQUE_JOINTS, TOTAL_MASS
+from toro_gym.constants import (
+    ANKLE_HEIGHT,
+    FOOT_SITES,
+    HEIGHT,
+    HIP_BELOW_COM,
+    HIP_WIDTH,
+    LEG_LENGTH,
+    NECK_JOINTS,
+    SOLE_AHEAD,
+    TORQUE_JOINTS,
+    TOTAL_MASS,
+)
 from toro_gym.robot import StateBridge, load_pinocchio_model
 
 
@@ -176,3 +187,23 @@ def test_bridge_round_trip(models, seed):
     bridge.pin_to_mj(q, v, qpos2, qvel2)
     np.testing.assert_allclose(qpos2, qpos, atol=1e-12)
     np.testing.assert_allclose(qvel2, qvel, atol=1e-12)
+
+
+def test_leg_geometry_constants_are_the_models(models):
+    """``LEG_LENGTH``, ``ANKLE_HEIGHT``, ``SOLE_AHEAD``, ``HIP_WIDTH`` (the legs straight) and
+    ``HIP_BELOW_COM`` (the standing keyframe) against MuJoCo's kinematics."""
+    mj, _, _ = models
+    d = mujoco.MjData(mj)
+    d.qpos[2], d.qpos[3] = 1.0, 1.0
+    mujoco.mj_forward(mj, d)
+    for s in ("left", "right"):
+        hip, ankle = (d.xanchor[mj.joint(f"{s}_{j}").id] for j in ("hip_pitch", "ankle_pitch"))
+        sole = d.site(f"{s}_sole").xpos
+        assert np.linalg.norm(hip - ankle) == pytest.approx(LEG_LENGTH, abs=1e-9)
+        assert ankle[2] - sole[2] == pytest.approx(ANKLE_HEIGHT, abs=1e-9)
+        assert sole[0] - ankle[0] == pytest.approx(SOLE_AHEAD, abs=1e-9)
+        assert abs(hip[1] - d.xpos[mj.body("pelvis").id][1]) == pytest.approx(HIP_WIDTH, abs=1e-9)
+    mujoco.mj_resetDataKeyframe(mj, d, mj.key("stand").id)
+    mujoco.mj_forward(mj, d)
+    below = d.subtree_com[mj.body("pelvis").id][2] - d.xanchor[mj.joint("left_hip_pitch").id][2]
+    assert below == pytest.approx(HIP_BELOW_COM, abs=5e-4)

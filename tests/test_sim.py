@@ -3,15 +3,27 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
 import pytest
 
-from toro_gym.constants import CONTROL_DT, GRAVITY, LEFT, RIGHT, TOTAL_MASS
-from toro_gym.scenarios import default_config
+from toro_gym.constants import (
+    CONTROL_DT,
+    GRAVITY,
+    HIP_BELOW_COM,
+    LEFT,
+    LEG_LENGTH,
+    RIGHT,
+    SOLE_AHEAD,
+    TOTAL_MASS,
+)
+from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.robot import load_mujoco_model
+from toro_gym.scenarios import GAITS, default_config
 from toro_gym.sensors import SensorConfig
-from toro_gym.sim import ClosedLoop, Push, SimConfig, run_closed_loop
+from toro_gym.sim import ClosedLoop, Push, SimConfig, run_closed_loop, step_reach
 
 MG = TOTAL_MASS * GRAVITY
 
@@ -104,6 +116,32 @@ def test_same_seed_same_rollout():
     c = run_closed_loop(cfg, 0.3, seed=4)[1].view("com").copy()
     np.testing.assert_array_equal(a, b)
     assert np.abs(a - c).max() > 0
+
+
+@pytest.mark.parametrize("com_height", [0.9, 0.93, 0.96])
+def test_step_reach_is_where_the_straight_rear_leg_meets_the_ground(com_height):
+    """At the longest step the straight rear leg, pitched back with its foot flat, puts its sole on the
+    ground half a step behind the hip (MuJoCo's kinematics); the next millimetre is an error naming the
+    field, and every scenario's gait is within reach."""
+    gait = GaitConfig(com_height=com_height, step_width=0.2)
+    reach = step_reach(gait)
+    m = load_mujoco_model()
+    d = mujoco.MjData(m)
+    theta = math.asin((reach / 2 + SOLE_AHEAD) / LEG_LENGTH)
+    d.qpos[3] = 1.0
+    d.qpos[m.jnt_qposadr[m.joint("left_hip_pitch").id]] = theta
+    d.qpos[m.jnt_qposadr[m.joint("left_ankle_pitch").id]] = -theta
+    mujoco.mj_kinematics(m, d)
+    hip = d.xanchor[m.joint("left_hip_pitch").id]
+    sole = d.site("left_sole").xpos - hip + [0.0, 0.0, com_height - HIP_BELOW_COM]  # the hip at its height
+    assert sole[2] == pytest.approx(0.0, abs=1e-9) and sole[0] == pytest.approx(-reach / 2, abs=1e-9)
+    SimConfig(gait=dataclasses.replace(gait, step_length=round(reach - 0.001, 3)))
+    with pytest.raises(ValueError, match=r"GaitConfig\.step_length = .*the legs' reach"):
+        SimConfig(gait=dataclasses.replace(gait, step_length=round(reach + 0.001, 3)))
+    with pytest.raises(ValueError, match=r"GaitConfig\.com_height"):
+        SimConfig(gait=GaitConfig(com_height=1.2))
+    for g in GAITS.values():
+        SimConfig(gait=GaitConfig(**g))
 
 
 def test_push_parsing_errors_name_the_field():

@@ -34,6 +34,17 @@ FOOT_LENGTH = 0.22
 FOOT_WIDTH = 0.12
 """Sole width along the foot y axis, m."""
 
+LEG_LENGTH = 0.84
+"""Hip pitch axis to ankle pitch axis with the knee straight (thigh + shank), m."""
+ANKLE_HEIGHT = 0.09
+"""The ankle axes above the sole, m."""
+SOLE_AHEAD = 0.03
+"""The sole's centre ahead of the ankle axes, m."""
+HIP_WIDTH = 0.1
+"""The hip joints' lateral offset from the pelvis's centre, m."""
+HIP_BELOW_COM = 0.072
+"""The hip pitch axes below the CoM in the standing keyframe, m."""
+
 FOOT_SITES = ("left_sole", "right_sole")
 """Sites at the centre of each sole's bottom face; contact wrenches are expressed here."""
 ANKLE_FT_SITES = ("left_ankle_ft", "right_ankle_ft")

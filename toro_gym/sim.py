@@ -30,13 +30,18 @@ from toro_gym._validate import check_choice, check_range
 from toro_gym.command import Command, LoopState
 from toro_gym.constants import (
     ANKLE_FT_SITES,
+    ANKLE_HEIGHT,
     CONTROL_DT,
     FOOT_SITES,
     GRAVITY,
+    HIP_BELOW_COM,
+    HIP_WIDTH,
     LEFT,
     LEG_JOINTS,
+    LEG_LENGTH,
     NECK_JOINTS,
     RIGHT,
+    SOLE_AHEAD,
     TORQUE_JOINTS,
 )
 from toro_gym.control.dynamics import CentroidalDynamics
@@ -176,6 +181,36 @@ class SimConfig:
         check_range(o, "ft_bias_force", self.ft_bias_force, -200.0, 200.0, "N")
         check_choice(o, "momentum_estimator", self.momentum_estimator, ("kinematic", "kf"))
         check_range(o, "touchdown_force", self.touchdown_force, 1.0, 1000.0, "N")
+        if self.gait is not None:
+            check_reach(self.gait)
+
+
+def step_reach(gait: GaitConfig) -> float:
+    """The longest step the legs reach with the feet flat, m: in the double support between two steps,
+    the CoM midway and ``gait.com_height`` above the soles, the rear foot's ankle (``SOLE_AHEAD``
+    behind its sole's centre, ``ANKLE_HEIGHT`` above it) within ``LEG_LENGTH`` of its hip
+    (``HIP_BELOW_COM`` below the CoM, ``HIP_WIDTH`` to the side); a heel-off would extend it::
+
+        (|L| / 2 + SOLE_AHEAD)^2 + (w / 2 - HIP_WIDTH)^2 + (com_height - HIP_BELOW_COM - ANKLE_HEIGHT)^2
+            <= LEG_LENGTH^2
+
+    ``ValueError`` naming ``GaitConfig.com_height`` if the legs cannot reach the ground at all."""
+    dz = gait.com_height - HIP_BELOW_COM - ANKLE_HEIGHT
+    dy = gait.step_width / 2 - HIP_WIDTH
+    room = LEG_LENGTH**2 - dz**2 - dy**2
+    if room <= SOLE_AHEAD**2:
+        raise ValueError(f"GaitConfig.com_height = {gait.com_height!r}: the legs cannot reach the ground "
+                         f"flat-footed at step_width {gait.step_width!r} (straight and under the hips they "
+                         f"reach {LEG_LENGTH + HIP_BELOW_COM + ANKLE_HEIGHT:.3f} m below the CoM)")
+    return 2.0 * (math.sqrt(room) - SOLE_AHEAD)
+
+
+def check_reach(gait: GaitConfig) -> None:
+    """``ValueError`` naming ``GaitConfig.step_length`` if a step is longer than :func:`step_reach`."""
+    reach = math.floor(step_reach(gait) * 1e3) / 1e3
+    check_range("GaitConfig", "step_length", gait.step_length, -reach, reach,
+                f"m (the legs' reach with the feet flat at com_height {gait.com_height:g} m and step_width "
+                f"{gait.step_width:g} m)")
 
 
 class ClosedLoop:
