@@ -443,14 +443,13 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
             if step is not None and step.index not in cut and trigger:
                 anchor = None
                 if v.cut_capture:
-                    anchor = (info["com_pos"], info["dcm"])
+                    anchor = (tuple(map(float, info["com_pos"])), tuple(map(float, info["dcm"])))
                     capture = loop.state.capture_foothold(t + CUT_LANDING_S, anchor,
                                                           np.array(step.foothold[:2]))
                     target = capture_target(capture, step.stance[1], step.foot)
                 else:
                     target = cut_swing_target(loop.state.plan.foot_pos[step.foot, :2],
                                               np.array(step.foothold[:2]), err)
-                anchor = None if anchor is None else tuple(tuple(float(x) for x in a) for a in anchor)
                 landing = Landing(t + CUT_LANDING_S, (float(target[0]), float(target[1])), anchor)
                 loop.command(dataclasses.replace(loop.last_command, landing=landing))
                 cut.add(step.index)

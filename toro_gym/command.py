@@ -261,15 +261,12 @@ class LoopState:
         ref = self._reference
         if self._steps_revision != ref.revision:
             plan = ref.plan
-            feet, stance = list(plan.initial), []
-            for step in plan.steps:  # the other foot's pose while each step swings
-                stance.append(feet[1 - step.foot])
-                feet[step.foot] = step.pose
             self._steps = tuple(
-                StepPlan(k, int(plan.steps[k].foot), float(lift_off), float(touchdown),
-                         tuple(float(x) for x in plan.steps[k].pose.pos),
-                         tuple(float(x) for x in stance[k].pos))
-                for lift_off, touchdown, k in ref.single_support_intervals())
+                StepPlan(k, int(step.foot), float(lift_off), float(touchdown),
+                         tuple(float(x) for x in step.pose.pos),
+                         tuple(float(x) for x in plan.feet_before(k)[1 - step.foot].pos))
+                for lift_off, touchdown, k in ref.single_support_intervals()
+                for step in (plan.steps[k],))
             self._steps_revision = ref.revision
         return self._steps
 
