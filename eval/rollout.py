@@ -32,6 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-ss", type=float, default=None, help="single-support time, s")
     p.add_argument("--t-ds", type=float, default=None, help="double-support time, s")
     p.add_argument("--step-height", type=float, default=None, help="swing apex height, m")
+    p.add_argument("--com-height", type=float, default=None,
+                   help="CoM height above the soles of the plan and the controller, m (default 0.96)")
+    p.add_argument("--edge-contacts", action="store_true",
+                   help="the rear foot rolls onto its front edge and pivots before lift-off (paper II-B)")
+    p.add_argument("--toe-off-pitch", type=float, default=None,
+                   help="with --edge-contacts: the rear sole's pitch at lift-off, rad (default 0.4)")
     p.add_argument("--stand", action="store_true", help="balance in place without stepping")
     p.add_argument("--push", action="append", default=[], metavar="t,Fx,Fy,duration",
                    help="a force on the torso (N, world) from t for duration (s); repeatable")
@@ -60,6 +66,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         for name, value in (
             ("step_length", args.step_length), ("step_width", args.step_width), ("n_steps", args.steps),
             ("t_ss", args.t_ss), ("t_ds", args.t_ds), ("step_height", args.step_height),
+            ("com_height", args.com_height), ("edge_contacts", args.edge_contacts or None),
+            ("toe_off_pitch", args.toe_off_pitch),
         )
         if value is not None
     }

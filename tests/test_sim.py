@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from toro_gym.constants import (
+    ANKLE_HEIGHT,
     CONTROL_DT,
+    FOOT_LENGTH,
     GRAVITY,
     HIP_BELOW_COM,
     LEFT,
@@ -19,7 +21,9 @@ from toro_gym.constants import (
     SOLE_AHEAD,
     TOTAL_MASS,
 )
-from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.planning.footsteps import FootPose, GaitConfig
+from toro_gym.planning.reference import WalkingReference
+from toro_gym.planning.swing import rpy_matrix
 from toro_gym.robot import load_mujoco_model
 from toro_gym.scenarios import GAITS, default_config
 from toro_gym.sensors import SensorConfig
@@ -118,26 +122,55 @@ def test_same_seed_same_rollout():
     assert np.abs(a - c).max() > 0
 
 
+def _pose_straight_leg(m, d, horizontal, sole_pitch=0.0):
+    """The straight left leg pitched so its ankle is ``horizontal`` behind the hip (< 0: ahead), the sole
+    pitched by ``sole_pitch``; returns the hip (MuJoCo's kinematics)."""
+    phi = math.asin(horizontal / LEG_LENGTH)
+    d.qpos[:] = 0.0
+    d.qpos[3] = 1.0
+    d.qpos[m.jnt_qposadr[m.joint("left_hip_pitch").id]] = phi
+    d.qpos[m.jnt_qposadr[m.joint("left_ankle_pitch").id]] = sole_pitch - phi
+    mujoco.mj_kinematics(m, d)
+    return d.xanchor[m.joint("left_hip_pitch").id].copy()
+
+
 @pytest.mark.parametrize("com_height", [0.9, 0.93, 0.96])
-def test_step_reach_is_where_the_straight_rear_leg_meets_the_ground(com_height):
-    """At the longest step the straight rear leg, pitched back with its foot flat, puts its sole on the
-    ground half a step behind the hip (MuJoCo's kinematics); the next millimetre is an error naming the
-    field, and every scenario's gait is within reach."""
-    gait = GaitConfig(com_height=com_height, step_width=0.2)
-    reach = step_reach(gait)
+def test_step_reach_is_where_a_straight_leg_meets_the_ground(com_height):
+    """At the longest flat-footed step the straight rear leg at lift-off, its foot flat, puts its sole on
+    the ground ``kappa_lo S`` behind the hip (MuJoCo's kinematics; ``kappa_lo`` read off the reference's
+    CoM); with edge contacts at a small toe-off pitch the rear leg's front edge reaches the ground there,
+    and at the default pitch the front leg's sole at touchdown (``kappa_td S`` ahead); the next
+    millimetre is an error naming the field, and every scenario's gait is within reach."""
     m = load_mujoco_model()
     d = mujoco.MjData(m)
-    theta = math.asin((reach / 2 + SOLE_AHEAD) / LEG_LENGTH)
-    d.qpos[3] = 1.0
-    d.qpos[m.jnt_qposadr[m.joint("left_hip_pitch").id]] = theta
-    d.qpos[m.jnt_qposadr[m.joint("left_ankle_pitch").id]] = -theta
-    mujoco.mj_kinematics(m, d)
-    hip = d.xanchor[m.joint("left_hip_pitch").id]
-    sole = d.site("left_sole").xpos - hip + [0.0, 0.0, com_height - HIP_BELOW_COM]  # the hip at its height
-    assert sole[2] == pytest.approx(0.0, abs=1e-9) and sole[0] == pytest.approx(-reach / 2, abs=1e-9)
-    SimConfig(gait=dataclasses.replace(gait, step_length=round(reach - 0.001, 3)))
-    with pytest.raises(ValueError, match=r"GaitConfig\.step_length = .*the legs' reach"):
-        SimConfig(gait=dataclasses.replace(gait, step_length=round(reach + 0.001, 3)))
+    ground = np.array([0.0, 0.0, com_height - HIP_BELOW_COM])  # the hip at its height above the ground
+    edge = np.array([FOOT_LENGTH / 2, 0.0, 0.0])
+    for gait, leg in ((GaitConfig(com_height=com_height, t_ss=1.1, t_ds=0.4), "rear"),
+                      (GaitConfig(com_height=com_height, edge_contacts=True, toe_off_pitch=0.1), "rear edge"),
+                      (GaitConfig(com_height=com_height, edge_contacts=True), "front")):
+        reach = step_reach(gait)
+        ref = WalkingReference.from_gait(dataclasses.replace(gait, step_length=reach, n_steps=5),
+                                         FootPose(0.0, 0.1), FootPose(0.0, -0.1), (0.0, 0.0, com_height))
+        lo, td, k = ref.single_support_intervals()[2]
+        step = ref.plan.steps[k]
+        if leg == "front":
+            ahead = step.pose.x - ref.sample(td).com_pos[0]
+            hip = _pose_straight_leg(m, d, -(ahead - SOLE_AHEAD))
+            point, expect = d.site("left_sole").xpos - hip + ground, ahead
+        else:
+            behind = ref.sample(lo).com_pos[0] - ref.plan.feet_before(k)[step.foot].x
+            pitch = gait.toe_off_pitch if gait.edge_contacts else 0.0
+            R0 = rpy_matrix((0.0, pitch, 0.0))
+            ankle = np.array([-(FOOT_LENGTH / 2 + SOLE_AHEAD), 0.0, ANKLE_HEIGHT])  # from the front edge
+            hip = _pose_straight_leg(m, d, behind - FOOT_LENGTH / 2 - (R0 @ ankle)[0], pitch)
+            sole = d.site("left_sole")
+            point = sole.xpos + sole.xmat.reshape(3, 3) @ edge - hip + ground  # the front edge
+            expect = -(behind - FOOT_LENGTH / 2)
+        assert point[2] == pytest.approx(0.0, abs=1e-9), leg
+        assert point[0] == pytest.approx(expect, abs=1e-9), leg
+        SimConfig(gait=dataclasses.replace(gait, step_length=round(reach - 0.001, 3)))
+        with pytest.raises(ValueError, match=r"GaitConfig\.step_length = .*the legs' reach"):
+            SimConfig(gait=dataclasses.replace(gait, step_length=round(reach + 0.001, 3)))
     with pytest.raises(ValueError, match=r"GaitConfig\.com_height"):
         SimConfig(gait=GaitConfig(com_height=1.2))
     for g in GAITS.values():

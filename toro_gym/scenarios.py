@@ -57,11 +57,15 @@ def steps_to_fill(seconds: float, t_ss: float, t_ds: float, gait: GaitConfig | N
 
 
 def default_config(terrain: str, seconds: float, **gait_overrides: float) -> SimConfig:
-    """The paper's experiment on ``terrain`` lasting ``seconds`` (walking fills the time)."""
+    """The paper's experiment on ``terrain`` lasting ``seconds`` (walking fills the time), with
+    ``GaitConfig`` fields overridden; ``com_height`` sets the controller's (``WBCConfig.com_height``)
+    too."""
     check_choice("default_config", "terrain", terrain, TERRAINS)
     check_range("default_config", "seconds", seconds, 0.0, 3600.0, "s", lo_open=True)
     params = {**GAITS[terrain], **gait_overrides}
     base = SimConfig()
     n_steps = int(params.pop("n_steps", steps_to_fill(seconds, params["t_ss"], params["t_ds"])))
-    gait = GaitConfig(n_steps=n_steps, com_height=base.wbc.com_height, **params)
-    return dataclasses.replace(base, terrain=TerrainConfig.default(terrain), gait=gait)
+    # one CoM height for the plan's VRP and the controller's gain coupling (20)
+    wbc = dataclasses.replace(base.wbc, com_height=params.pop("com_height", base.wbc.com_height))
+    gait = GaitConfig(n_steps=n_steps, com_height=wbc.com_height, **params)
+    return dataclasses.replace(base, terrain=TerrainConfig.default(terrain), gait=gait, wbc=wbc)

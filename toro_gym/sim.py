@@ -18,6 +18,7 @@ The F/T wrenches are turned into the sole frame and the world with the estimated
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from toro_gym.constants import (
     ANKLE_FT_SITES,
     ANKLE_HEIGHT,
     CONTROL_DT,
+    FOOT_LENGTH,
     FOOT_SITES,
     GRAVITY,
     HIP_BELOW_COM,
@@ -185,31 +187,67 @@ class SimConfig:
             check_reach(self.gait)
 
 
+def plan_offsets(gait: GaitConfig) -> tuple[float, float]:
+    """``(kappa_td, kappa_lo)``: in the gait's steady walk, how far the new foot lands ahead of the CoM
+    reference at touchdown, and how far the CoM reference is ahead of the rear foot at its lift-off, per
+    metre of step length (the DCM plan is linear in the footholds; read off the third step of a
+    five-step plan of the gait's timing and CoM height)."""
+    return _plan_offsets(gait.t_ss, gait.t_ds, gait.com_height, gait.t_init, gait.t_final, gait.t_a)
+
+
+@functools.lru_cache(maxsize=64)
+def _plan_offsets(t_ss, t_ds, com_height, t_init, t_final, t_a) -> tuple[float, float]:
+    unit = GaitConfig(step_length=0.1, n_steps=5, t_ss=t_ss, t_ds=t_ds, com_height=com_height, t_init=t_init,
+                      t_final=t_final, t_a=t_a)
+    ref = WalkingReference.from_gait(unit, FootPose(0.0, 0.1), FootPose(0.0, -0.1), (0.0, 0.0, com_height))
+    lo, td, k = ref.single_support_intervals()[2]
+    step = ref.plan.steps[k]
+    rear = ref.plan.feet_before(k)[step.foot]
+    return (float(step.pose.x - ref.sample(td).com_pos[0]) / unit.step_length,
+            float(ref.sample(lo).com_pos[0] - rear.x) / unit.step_length)
+
+
 def step_reach(gait: GaitConfig) -> float:
-    """The longest step the legs reach with the feet flat, m: in the double support between two steps,
-    the CoM midway and ``gait.com_height`` above the soles, the rear foot's ankle (``SOLE_AHEAD``
-    behind its sole's centre, ``ANKLE_HEIGHT`` above it) within ``LEG_LENGTH`` of its hip
-    (``HIP_BELOW_COM`` below the CoM, ``HIP_WIDTH`` to the side); a heel-off would extend it::
+    """The longest step the legs reach, m: the straight front leg must reach its ankle at touchdown and
+    the straight rear leg at lift-off, the hips ``HIP_BELOW_COM`` below the CoM reference of the plan
+    and ``HIP_WIDTH`` to the side, the ankle ``SOLE_AHEAD`` behind the sole's centre and ``ANKLE_HEIGHT``
+    above it, the CoM ``kappa_td S`` behind the new foot at touchdown and ``kappa_lo S`` ahead of the
+    rear foot at lift-off (:func:`plan_offsets`). With ``dy = w / 2 - HIP_WIDTH``, ``H = com_height -
+    HIP_BELOW_COM``::
 
-        (|L| / 2 + SOLE_AHEAD)^2 + (w / 2 - HIP_WIDTH)^2 + (com_height - HIP_BELOW_COM - ANKLE_HEIGHT)^2
-            <= LEG_LENGTH^2
+        front, foot flat:   (kappa_td S - SOLE_AHEAD)^2 + dy^2 + (H - ANKLE_HEIGHT)^2 <= LEG_LENGTH^2
+        rear, foot flat:    (kappa_lo S + SOLE_AHEAD)^2 + dy^2 + (H - ANKLE_HEIGHT)^2 <= LEG_LENGTH^2
 
-    ``ValueError`` naming ``GaitConfig.com_height`` if the legs cannot reach the ground at all."""
-    dz = gait.com_height - HIP_BELOW_COM - ANKLE_HEIGHT
+    With ``gait.edge_contacts`` the rear sole lifts off pitched by ``toe_off_pitch`` on its front edge,
+    which moves the ankle to ``(a_x, a_z)`` from the front edge's centre, the offset ``(-(FOOT_LENGTH / 2 +
+    SOLE_AHEAD), ANKLE_HEIGHT)`` turned by the pitch: ``(kappa_lo S - FOOT_LENGTH / 2 - a_x)^2 + dy^2 +
+    (H - a_z)^2 <= LEG_LENGTH^2``. ``ValueError`` naming ``GaitConfig.com_height`` if the legs cannot
+    reach the ground at all."""
+    H = gait.com_height - HIP_BELOW_COM
     dy = gait.step_width / 2 - HIP_WIDTH
-    room = LEG_LENGTH**2 - dz**2 - dy**2
-    if room <= SOLE_AHEAD**2:
+    room_flat = LEG_LENGTH**2 - dy**2 - (H - ANKLE_HEIGHT) ** 2
+    if room_flat <= SOLE_AHEAD**2:
         raise ValueError(f"GaitConfig.com_height = {gait.com_height!r}: the legs cannot reach the ground "
                          f"flat-footed at step_width {gait.step_width!r} (straight and under the hips they "
                          f"reach {LEG_LENGTH + HIP_BELOW_COM + ANKLE_HEIGHT:.3f} m below the CoM)")
-    return 2.0 * (math.sqrt(room) - SOLE_AHEAD)
+    kappa_td, kappa_lo = plan_offsets(gait)
+    front = (math.sqrt(room_flat) + SOLE_AHEAD) / kappa_td
+    if not gait.edge_contacts:
+        return min(front, (math.sqrt(room_flat) - SOLE_AHEAD) / kappa_lo)
+    back, theta = FOOT_LENGTH / 2 + SOLE_AHEAD, gait.toe_off_pitch
+    a_x = -back * math.cos(theta) + ANKLE_HEIGHT * math.sin(theta)
+    a_z = back * math.sin(theta) + ANKLE_HEIGHT * math.cos(theta)
+    room = LEG_LENGTH**2 - dy**2 - (H - a_z) ** 2
+    return min(front, (math.sqrt(max(room, 0.0)) + FOOT_LENGTH / 2 + a_x) / kappa_lo)
 
 
 def check_reach(gait: GaitConfig) -> None:
     """``ValueError`` naming ``GaitConfig.step_length`` if a step is longer than :func:`step_reach`."""
     reach = math.floor(step_reach(gait) * 1e3) / 1e3
+    feet = (f"with edge contacts (toe_off_pitch {gait.toe_off_pitch:g} rad)" if gait.edge_contacts
+            else "with the feet flat")
     check_range("GaitConfig", "step_length", gait.step_length, -reach, reach,
-                f"m (the legs' reach with the feet flat at com_height {gait.com_height:g} m and step_width "
+                f"m (the legs' reach {feet} at com_height {gait.com_height:g} m and step_width "
                 f"{gait.step_width:g} m)")
 
 
@@ -313,6 +351,7 @@ class ClosedLoop:
         )
         self.reference = WalkingReference.from_gait(gait, left, right, self.dyn.x_c)
         self.sample = self.reference.sample(0.0)
+        self._edges = self.cfg.base_estimator == "iekf" and gait.edge_contacts
         self.plan_com_ref = self.sample.com_pva
         self.mpc = MPCTracking(self.cfg.mpc) if self.cfg.mpc is not None else None
         self.x_momentum = np.zeros(9)
@@ -438,6 +477,8 @@ class ClosedLoop:
         mujoco.mju_quat2Mat(R_pel, key[3:7])
         R_pel = R_pel.reshape(3, 3)
         self.base_kf = InvariantEKF(self.cfg.estimator)
+        self._edge_point = np.zeros((2, 2))  # per sole: the measured point (x in the sole), now and before
+        self._edges = False  # set once the reference exists (reset)
         _normal_loads(self._ft_local, self.foot_weight, self._fz_local)
         self.base_kf.reset(R_pel @ kin.R_pi, key[0:3] + R_pel @ kin.p_pi, kin.f_imu, kin.JJt,
                            self._fz_local > self.cfg.estimator.contact_on)
@@ -452,11 +493,20 @@ class ClosedLoop:
             self._fz_local,
             kf.R, kf._vec, kf.bias, kf.P, kf.omega, kf._accel_prev, kf.contact, kf._par, kf._q, kf._n,
             kf._work,
-            self._r_sole_ft, self.ft_wrench)
+            self._r_sole_ft, self.ft_wrench, self._edge_point)
 
     def _read_estimated(self) -> bool:
         """:meth:`read_state` with the invariant EKF: :meth:`_read_raw`, ``LegKinematics.update``,
-        ``InvariantEKF.step`` and the base's pose and twist, fused into one compiled call."""
+        ``InvariantEKF.step`` and the base's pose and twist, fused into one compiled call. A sole that
+        pivots on its front edge (the plan's pivot weight) is measured at that edge, which stays put, until
+        its contact ends."""
+        if self._edges:
+            point, edge, contact = self._edge_point, self.sample.edge, self.base_kf.contact
+            for f in (LEFT, RIGHT):
+                if edge[f, 1] > 0.0:
+                    point[f, 0] = 0.5 * FOOT_LENGTH
+                elif not contact[f]:
+                    point[f, 0] = 0.0
         return _estimate_tick(*self._estimate_args, self.sensor_model.normals())
 
     def _add_noise(self) -> None:
@@ -535,12 +585,15 @@ class ClosedLoop:
         return g
 
     def _relocate_lifting_feet(self) -> bool:
-        """Relocate a stance foot whose lift-off transition has started (its contact weight left 1).
+        """Relocate a stance foot whose lift-off transition has started (its contact weight left 1, or, with
+        edge contacts, its CoP started for the front edge: the foot is still flat).
         Not on an MPC solve tick: the reference change would void the solve's preparation, done on
         the ticks before, and the solve tick would redo all of it (the paper's gait times are
         multiples of the MPC interval, so every lift-off transition starts on a solve tick); the
         relocation then waits one tick, the foot still bearing 99 % of its stance wrench."""
-        w, prev = self.sample.contact_weight, self._prev_weight
+        s, prev = self.sample, self._prev_weight
+        weight, edge = s.contact_weight, s.edge
+        w = (min(weight[0], 1.0 - edge[0, 0]), min(weight[1], 1.0 - edge[1, 0]))
         if not (prev[0] >= 1.0 > w[0] or prev[1] >= 1.0 > w[1]):  # none starts (all ticks but ~1 a step)
             prev[:] = w
             return False
@@ -730,8 +783,11 @@ def _estimate_tick(sensordata, imu_adr, sens_pos, sens_vel, sens_ft_idx, q, v, f
                    a, p_end, R_end,
                    f_imu, JJt, omega_rel, pdot_pi, foot_weight, fz, R, vec, bias, P, omega, accel_prev,
                    contact, par,
-                   qn, nn, work, r_sole_ft, ft_wrench, s_z):  # pragma: no cover
-    """:meth:`ClosedLoop._read_estimated`. Returns whether the readings and the estimate are finite."""
+                   qn, nn, work, r_sole_ft, ft_wrench, edge_point, s_z):  # pragma: no cover
+    """:meth:`ClosedLoop._read_estimated`. Returns whether the readings and the estimate are finite.
+    ``edge_point`` (2, 2): each sole's measured point, ``x`` along the sole from its centre (the front
+    edge while it pivots), now and at the last tick; a sole in contact whose point moves has its contact
+    point ``d_i`` moved with it (the sole frame from the kinematics and the filter's orientation)."""
     finite = _read_joints_ft(sensordata, sens_pos, sens_vel, sens_ft_idx, q, v, ft_local)
     for k in range(3):
         imu[k] = sensordata[imu_adr[0] + k]
@@ -742,9 +798,22 @@ def _estimate_tick(sensordata, imu_adr, sens_pos, sens_vel, sens_ft_idx, q, v, f
     _chains(q[7:], v[6:], start, link_pos, link_R, link_axis, link_jnt, end_pos, end_R, o, a, p_end,
             R_end, f_imu,
             JJt, omega_rel, pdot_pi)
+    Rpi = R_end[0]
+    for f in range(2):
+        x, x_prev = edge_point[f, 0], edge_point[f, 1]
+        if x != 0.0 or x_prev != 0.0:
+            Rs = R_end[1 + f]
+            ax = np.empty(3)  # the sole's x axis in the IMU frame
+            for i in range(3):
+                ax[i] = Rpi[0, i] * Rs[0, 0] + Rpi[1, i] * Rs[1, 0] + Rpi[2, i] * Rs[2, 0]
+                f_imu[f, i] += x * ax[i]
+            if x != x_prev and contact[f]:
+                d = matvec(R, ax)
+                for i in range(3):
+                    vec[2 + f, i] += (x - x_prev) * d[i]
+            edge_point[f, 1] = x
     _normal_loads(ft_local, foot_weight, fz)
     rock = np.empty(2)  # each sole's angular speed: the pelvis's (gyro, kinematics) plus its leg's joints
-    Rpi = R_end[0]
     for f in range(2):
         w = np.empty(3)
         for i in range(3):

@@ -59,6 +59,25 @@ task (24) commands at that instant (world; ``u_imp_i`` in the foot frame). The c
   right-hand side of its linear constraints and in its linear term (Mangasarian & Shiau 1987), so
   the foot wrenches, hence the torques (23), change continuously through touchdown and lift-off.
 
+Edge contacts (paper Section II-B, :mod:`toro_gym.planning.edge`)
+------------------------------------------------------------------
+Each foot has a CoP-edge weight ``e`` in [0, 1] and a pivot weight ``p`` in [0, 1]. The CoP's x bounds
+in the foot frame move from the shrunk sole to the front edge ``h = L/2``::
+
+    x_min = -c_y + e (h - d + c_y),    x_max = c_y + e (h - c_y),    x_min <= -tau_y / f_z <= x_max,
+
+i.e. the two ``tau_y`` rows become ``tau_y + x_min f_z <= 0`` and ``-tau_y - x_max f_z <= 0`` (the only
+rows that change with time: their ``f_z`` coefficients). At ``e = 1`` the contact is a line on the
+front edge: the ground cannot resist a moment about it, ``m = tau_y + h f_z = 0`` (to within the
+band ``d = LINE_BAND``: two opposite rows with equal bounds make quadprog report inconsistent
+constraints). While the foot
+pivots on the edge (``p > 0``) that moment is the swing impedance's instead, ``m = p m_imp`` with
+``m_imp = (tau_y + h f_z)(u_imp)`` clipped to ``+-m_cap = +-c_y f_max / 2`` (both rows get ``+- alpha p
+m_imp`` on their upper bounds), so the foot's pitch is held to its reference by (24) while the other
+five components stay the contact's (``m_grf`` between 6 and 12). The bounds are continuous in ``e``,
+``p``; the point ``w_0 = (0, 0, f_min, 0, p m_imp - h f_min, 0)`` keeps the QP feasible (``|tau_y| <=
+c_y f_max`` since ``|p m_imp| <= c_y f_max / 2``), so the argument above carries over.
+
 The QP always has 12 variables and 12 bounds + 20 rows, whatever the contact state.
 """
 
@@ -85,6 +104,8 @@ N_VAR = 12
 """QP variables: the two local foot wrenches ``(u_left, u_right)``, 6 each."""
 N_ROW = 20
 """General constraint rows: 10 homogeneous rows (friction, CoP, yaw torque) per foot."""
+LINE_BAND = 1e-4
+"""m: how far behind the front edge a line contact's CoP may be (``0 <= m <= LINE_BAND f_z``)."""
 
 _OWNER = "ContactQPConfig"
 _NO_BOUND = 1e30
@@ -176,9 +197,14 @@ class ContactQP:
         self.config = ContactQPConfig() if config is None else config
         cfg = self.config
         C_foot = cfg.rows()
-        self._CT_foot = np.ascontiguousarray(C_foot.T)
         self._C = np.zeros((N_ROW, N_VAR))
         self._C[:10, :6] = self._C[10:, 6:] = C_foot
+        c_y = cfg.limits()[2]
+        half = FOOT_LENGTH / 2
+        self._edge_par = np.array([c_y, half, 0.5 * c_y * cfg.f_max, LINE_BAND])  # c_y, h, m_cap, d
+        self._edge_share_cap = (c_y * cfg.f_max - self._edge_par[2]) / half
+        self._zero_edge = np.zeros((2, 2))
+        self._edge_on = False  # edge weights were non-zero at the last solve: C differs from its default
         self._sqrt_qc = np.sqrt(cfg.q_c)
         self._q_f = np.tile(cfg.q_f, 2)
         self._box_lo, self._box_hi = cfg.default_box()
@@ -207,16 +233,17 @@ class ContactQP:
 
         model = daqp.Model()
         self._build(np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1)), np.ones(2), np.zeros((2, 6)),
-                    np.zeros(6), None)
+                    np.zeros(6), None, None)
         model.setup(self._H, self._f, self._C, self._bupper, self._blower,
                     np.zeros(N_VAR + N_ROW, dtype=np.intc))
         settings = model.settings
         settings["iter_limit"] = self.config.max_iter
         model.settings = settings
 
-        def solve(alpha):
+        def solve(alpha, rows_changed):
             # a pinned foot (lo == hi) needs no special case: daqp takes it as an equality
-            model.update(H=self._H, f=self._f, bupper=self._bupper, blower=self._blower)
+            model.update(H=self._H, f=self._f, A=self._C if rows_changed else None, bupper=self._bupper,
+                         blower=self._blower)
             x, _, exitflag, _ = model.solve()
             return x, "optimal" if exitflag == 1 else f"daqp exitflag {exitflag}"
 
@@ -252,10 +279,12 @@ class ContactQP:
         for pinned, (eq, free, rows) in self._pinned_layouts().items():
             C_qp = np.hstack([eye[:, eq], eye[:, free], -eye[:, free], -self._C[rows].T])
             gather = np.concatenate([eq, free, N_VAR + free, 2 * N_VAR + rows])
-            layouts[pinned] = (C_qp, gather, np.zeros(gather.size), eq.size)
+            layouts[pinned] = (C_qp, gather, np.zeros(gather.size), eq.size, rows)
 
-        def solve(alpha):
-            C_qp, gather, b_qp, meq = layouts[alpha[0] == 0.0, alpha[1] == 0.0]
+        def solve(alpha, rows_changed):
+            C_qp, gather, b_qp, meq, rows = layouts[alpha[0] == 0.0, alpha[1] == 0.0]
+            if rows_changed:
+                C_qp[:, C_qp.shape[1] - rows.size:] = -self._C[rows].T
             np.negative(self._f, out=a)
             np.copyto(source[:N_VAR], self._blower[:N_VAR])
             np.negative(self._bupper, out=source[N_VAR:])
@@ -273,7 +302,7 @@ class ContactQP:
         layouts = self._pinned_layouts()
         eye = np.eye(N_VAR)
 
-        def solve(alpha):
+        def solve(alpha, rows_changed):
             eq, _, rows = layouts[alpha[0] == 0.0, alpha[1] == 0.0]
             lb, ub = self._blower[:N_VAR].copy(), self._bupper[:N_VAR].copy()
             lb[eq], ub[eq] = -_NO_BOUND, _NO_BOUND
@@ -297,18 +326,31 @@ class ContactQP:
         return self._setup_qpsolvers("osqp", max_iter=self.config.max_iter)
 
     # ------------------------------------------------------------------------------ problem data
-    def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d) -> None:
-        """Fill H, f and the bounds in place."""
+    def _build(self, r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d, edge) -> None:
+        """Fill H, f, the bounds and the edge rows of C in place."""
         _qp_data(r_foot_com_world, R_foot_world, alpha, w_imp, b, self._zero_fd if f_d is None else f_d,
-               self._sqrt_qc, self._q_f, self._CT_foot, self._box_lo, self._box_hi,
+               self._zero_edge if edge is None else edge, self._edge_par,
+               self._sqrt_qc, self._q_f, self._C, self._box_lo, self._box_hi,
                self._H, self._f, self._bounds, self._beta_u_imp)
 
-    def _fallback(self, alpha: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` (2, 2, 3), foot frames."""
+    def _fallback(self, alpha: np.ndarray, b: np.ndarray, edge: np.ndarray | None) -> np.ndarray:
+        """The feasible point ``alpha w_0 + (1 - alpha) u_imp`` (2, 2, 3), foot frames; on an edge
+        contact ``w_0`` puts the CoP at the sole's centre or the nearest CoP bound, with the pivot's
+        moment, and carries at most ``(c_y f_max - m_cap) / h`` (so it stays in the box)."""
         share = float(np.clip(b[2] / max(float(alpha.sum()), 1.0), self.config.f_min, self.config.f_max))
         u = self._u_fallback
         np.copyto(u, self._beta_u_imp.reshape(2, 2, 3))
-        u[:, 0, 2] += share * alpha
+        for i in range(2):
+            f_z = share
+            if edge is not None and edge[i, 0] > 0.0:
+                c_y, half, _, band = self._edge_par
+                f_z = min(share, self._edge_share_cap)
+                x_c = max(0.0, -c_y + edge[i, 0] * (half - band + c_y))  # the CoP's rear bound, or the centre
+                beta = 1.0 - alpha[i]
+                m = (u[i, 1, 1] + half * u[i, 0, 2]) / beta if beta > 0.0 else 0.0  # m_imp
+                m = min(max(edge[i, 1] * m, -self._edge_par[2]), self._edge_par[2])
+                u[i, 1, 1] += alpha[i] * (m - x_c * f_z)
+            u[i, 0, 2] += f_z * alpha[i]
         return u
 
     def solve(
@@ -319,6 +361,7 @@ class ContactQP:
         w_imp: np.ndarray,
         b: np.ndarray,
         f_d: np.ndarray | None = None,
+        edge: np.ndarray | None = None,
     ) -> np.ndarray:
         """Foot wrenches (2, 6) ``(f, tau)`` in the world frame, acting on the robot at the soles.
 
@@ -327,16 +370,19 @@ class ContactQP:
         ``w_imp`` (2, 6): the feet's impedance wrenches (24), ``K (x - x^d) + D (xdot - xdot^d)``, in
         the same convention as the result (on the robot at the sole) [N, N m, world]; ``b`` (6,): the
         demanded CoM wrench ``w_ff,c - w_g - w_c_imp`` [N, N m, world, about the CoM]; ``f_d``
-        (2, 6): desired foot wrenches [world], zeros if None. The returned array is owned by this
-        object and overwritten by the next call: copy it to keep it.
+        (2, 6): desired foot wrenches [world], zeros if None; ``edge`` (2, 2): each foot's CoP-edge and
+        pivot weights (module docstring; ``ReferenceSample.edge``), zeros if None. The returned array is
+        owned by this object and overwritten by the next call: copy it to keep it.
         """
         t0 = time.perf_counter_ns()
-        self._build(r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d)
+        self._build(r_foot_com_world, R_foot_world, alpha, w_imp, b, f_d, edge)
+        edge_on = edge is not None and bool(edge[0, 0] > 0.0 or edge[1, 0] > 0.0)
+        rows_changed, self._edge_on = edge_on or self._edge_on, edge_on
         t1 = time.perf_counter_ns()
-        x, self.last_status = self._backend_solve(alpha)
+        x, self.last_status = self._backend_solve(alpha, rows_changed)
         self.backend_time_us = (time.perf_counter_ns() - t1) * 1e-3
         self.nonoptimal = self.last_status != "optimal"
-        u = self._fallback(alpha, b) if self.nonoptimal else x.reshape(2, 2, 3)
+        u = self._fallback(alpha, b, edge) if self.nonoptimal else x.reshape(2, 2, 3)
         # world wrench of each 3-vector: R u == (u^T R^T)^T
         np.matmul(u, R_foot_world.transpose(0, 2, 1), out=self._out3)
         self.solve_time_us = (time.perf_counter_ns() - t0) * 1e-3
@@ -344,13 +390,14 @@ class ContactQP:
 
 
 @kernel
-def _qp_data(r, R, alpha, w_imp, b, f_d, sqrt_qc, q_f, CT_foot, box_lo, box_hi,
+def _qp_data(r, R, alpha, w_imp, b, f_d, edge, edge_par, sqrt_qc, q_f, C, box_lo, box_hi,
            H, f, bounds, beta_u_imp):  # pragma: no cover
     """The QP data of the module docstring: ``A = sqrt(Q_c) G T`` (6 x 12), whose block of foot ``i``
     is ``[[R_i, 0], [skew(r_i) R_i, R_i]]``; ``H = A' A + Q_f``; ``f = -(A' sqrt(Q_c) b + Q_f u_d)``
-    with ``u_d`` the desired wrenches in the foot frames; the (25) box
-    ``alpha lo + beta u_imp <= u <= alpha hi + beta u_imp`` and rows ``C u <= max(C beta u_imp, 0)``
-    (``bounds`` = [lower; upper] over 12 variables then 20 rows; row lower bounds stay -inf)."""
+    with ``u_d`` the desired wrenches in the foot frames; the edge rows of ``C`` (20, 12) from ``edge``
+    (``edge_par`` = c_y, h, m_cap, d); the (25) box ``alpha lo + beta u_imp <= u <= alpha hi + beta u_imp``
+    and rows ``C u <= max(C beta u_imp, 0)`` plus the pivot's ``+- alpha p m_imp`` (``bounds`` = [lower;
+    upper] over 12 variables then 20 rows; row lower bounds stay -inf)."""
     A = np.zeros((6, 12))
     for i in range(2):
         c0 = 6 * i
@@ -387,18 +434,29 @@ def _qp_data(r, R, alpha, w_imp, b, f_d, sqrt_qc, q_f, CT_foot, box_lo, box_hi,
         k = j % 3  # u_d[i, j] = (R_i' f_d[i, base:base + 3])[k]
         u_d = R[i, 0, k] * f_d[i, base] + R[i, 1, k] * f_d[i, base + 1] + R[i, 2, k] * f_d[i, base + 2]
         f[p] = -(acc + q_f[p] * u_d)
+    c_y, half, m_cap, band = edge_par[0], edge_par[1], edge_par[2], edge_par[3]
+    u_imp = np.empty(6)
     for i in range(2):
         beta = 1.0 - alpha[i]
+        e = edge[i, 0]
+        C[10 * i + 6, 6 * i + 2] = -c_y + e * (half - band + c_y)  # x_min
+        C[10 * i + 7, 6 * i + 2] = -(c_y + e * (half - c_y))  # -x_max
         for j in range(6):
             base = 3 * (j // 3)
             k = j % 3
-            u_imp = (R[i, 0, k] * w_imp[i, base] + R[i, 1, k] * w_imp[i, base + 1]
-                     + R[i, 2, k] * w_imp[i, base + 2])
-            beta_u_imp[i, j] = beta * u_imp
-            bounds[0, 6 * i + j] = alpha[i] * box_lo[j] + beta * u_imp
-            bounds[1, 6 * i + j] = alpha[i] * box_hi[j] + beta * u_imp
+            u_imp[j] = (R[i, 0, k] * w_imp[i, base] + R[i, 1, k] * w_imp[i, base + 1]
+                        + R[i, 2, k] * w_imp[i, base + 2])
+            beta_u_imp[i, j] = beta * u_imp[j]
+            bounds[0, 6 * i + j] = alpha[i] * box_lo[j] + beta * u_imp[j]
+            bounds[1, 6 * i + j] = alpha[i] * box_hi[j] + beta * u_imp[j]
         for row in range(10):
             acc = 0.0
             for j in range(6):
-                acc += beta_u_imp[i, j] * CT_foot[j, row]
+                acc += beta_u_imp[i, j] * C[10 * i + row, 6 * i + j]
             bounds[1, 12 + 10 * i + row] = max(acc, 0.0)
+        p = edge[i, 1]
+        if p > 0.0:  # the pivot: the moment about the front edge is the impedance's
+            m = p * (u_imp[4] + half * u_imp[2])
+            m = m_cap if m > m_cap else (-m_cap if m < -m_cap else m)
+            bounds[1, 12 + 10 * i + 6] += alpha[i] * m
+            bounds[1, 12 + 10 * i + 7] -= alpha[i] * m

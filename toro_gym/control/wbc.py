@@ -242,10 +242,10 @@ class WholeBodyController:
         )
         # (13)-(14), (25): contact wrenches
         qp = self.qp
-        f = qp.solve(self._r, dyn.R_feet, alpha, out.w_imp_feet, self._b_qp, f_grf_d)
+        f = qp.solve(self._r, dyn.R_feet, alpha, out.w_imp_feet, self._b_qp, f_grf_d, ref.edge)
         out.qp_nonoptimal = qp.nonoptimal
         out.clipped = _torques(
-            self._ff, f, alpha, dyn.packed, self._params, q_joints, self.pose_idx, self.q_pose_ref,
+            self._ff, f, alpha, ref.feet, dyn.packed, self._params, q_joints, self.pose_idx, self.q_pose_ref,
             cfg.k_pose, cfg.d_pose, self.tau_limit, out.tau, out.f_grf, out.w_stabil,
         )
         return out
@@ -322,8 +322,8 @@ def _tasks(weight, com_d, feet_d, dyn, M, C, leg_cols, params, R_waist_ref, alph
 
 
 @kernel
-def _torques(ff, f_qp, alpha, dyn, params, q_joints, pose_idx, q_pose_ref, k_pose, d_pose, tau_limit, tau,
-             f_grf, w_stabil):  # pragma: no cover
+def _torques(ff, f_qp, alpha, feet_d, dyn, params, q_joints, pose_idx, q_pose_ref, k_pose, d_pose, tau_limit,
+             tau, f_grf, w_stabil):  # pragma: no cover
     """Section IV-C and (15)/(23): stance-foot damping and the clipped joint torques for the QP's foot
     wrenches ``f_qp`` (copied to ``f_grf``); returns the number of clipped joints. ``dyn``, ``params``
     as in :func:`_tasks`.
@@ -331,14 +331,16 @@ def _torques(ff, f_qp, alpha, dyn, params, q_joints, pose_idx, q_pose_ref, k_pos
     The paper writes w_stabil = -D nu added to w in (23); with (23)'s "-J^T w" (the robot exerts -w
     on the foot, cf. (24)) a damper must enter as +D nu, which is what we implement: the force the
     robot applies to a moving stance foot is -D nu. ``D_stab`` is zero without stabilization; the
-    damping is ramped with the contact weight."""
+    damping is ramped with the contact weight. It damps the foot's velocity relative to its reference
+    ``feet_d`` (the sample's foot rows), which is zero in stance and the pivot's on an edge contact."""
     nj = tau.shape[0]
     _, _, _, _, _, _, _, nu_feet, _, nu, _, _, J_feet = packed_views(dyn, nj + 6)
     D_stab = params[4]
     for f in range(2):
         for k in range(6):
             f_grf[f, k] = f_qp[f, k]
-            w_stabil[f, k] = D_stab[k] * nu_feet[f, k] * alpha[f]
+            ref = feet_d[1, f, k] if k < 3 else feet_d[4, f, k - 3]
+            w_stabil[f, k] = D_stab[k] * (nu_feet[f, k] - ref) * alpha[f]
     for j in range(nj):
         s = ff[6 + j]
         for f in range(2):

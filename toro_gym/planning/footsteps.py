@@ -85,6 +85,15 @@ class GaitConfig:
     """Fraction of the swing time at which the horizontal motion starts (<= swing_apex; 0 = the
     paper's); > 0 lifts the foot vertically first, which clears the edge of a raised surface just
     ahead of a trailing foot (a mattress patch of the mixed course)."""
+    edge_contacts: bool = False
+    """Walk with edge contacts (paper Section II-B): before each lift-off but the first, the rear
+    foot's CoP moves to its front edge, then the foot pivots on that edge (its pitch a quintic) and
+    lifts off at the pivot's largest angular velocity (``WalkingReference``, module docstring)."""
+    toe_off_pitch: float = 0.4
+    """rad, the rear sole's pitch (toe down) at lift-off with ``edge_contacts``."""
+    cop_shift: float = 0.5
+    """Fraction of the double support before a lift-off over which the rear foot's CoP moves to its
+    front edge with ``edge_contacts``; the pivot takes the rest."""
 
     def __post_init__(self) -> None:
         o = "GaitConfig"
@@ -112,6 +121,10 @@ class GaitConfig:
         check_range(o, "swing_apex", self.swing_apex, 0.1, 0.9)
         check_range(o, "swing_horizontal_end", self.swing_horizontal_end, self.swing_apex, 1.0)
         check_range(o, "swing_horizontal_start", self.swing_horizontal_start, 0.0, self.swing_apex)
+        if not isinstance(self.edge_contacts, (bool, np.bool_)):
+            raise ValueError(f"{o}.edge_contacts = {self.edge_contacts!r}: must be a bool")
+        check_range(o, "toe_off_pitch", self.toe_off_pitch, 0.0, 0.8, "rad", lo_open=True)
+        check_range(o, "cop_shift", self.cop_shift, 0.0, 1.0, lo_open=True, hi_open=True)
 
 
 def check_timing(owner: str, t_ss: float, t_ds: float, t_a: float) -> None:

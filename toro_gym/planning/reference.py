@@ -72,6 +72,7 @@ from toro_gym._jit import kernel
 from toro_gym._validate import check_range
 from toro_gym.constants import GRAVITY, LEFT, RIGHT
 from toro_gym.planning.dcm import SLICES, DcmTrajectory, anchored_solution, merge_knots
+from toro_gym.planning.edge import PEAK_RATE, pivot_pitch, pivot_state, reexpand, rpy_rates
 from toro_gym.planning.footsteps import (
     SS,
     ContactSchedule,
@@ -98,11 +99,16 @@ _MIN_JERK = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
 
 class _Stance(NamedTuple):
     """A foot's stationary timeline entry: its pose block (rows position, rate, acceleration, rpy and
-    its rates; only 0 and 3 non-zero) from ``t_touchdown`` to ``t_liftoff``, s."""
+    its rates; only 0 and 3 non-zero) from ``t_touchdown`` to ``t_liftoff``, s. With edge contacts
+    (:mod:`~toro_gym.planning.edge`) its CoP moves to the front edge from ``t_shift`` and it pivots
+    from ``t_pivot`` to its lift-off pitch ``pitch``; both inf without."""
 
     block: np.ndarray
     t_touchdown: float
     t_liftoff: float
+    t_shift: float = math.inf
+    t_pivot: float = math.inf
+    pitch: float = 0.0
 
 
 class _SwingPiece(NamedTuple):
@@ -201,6 +207,7 @@ class ReferenceSample:
         "foot_angacc",
         "contact",
         "contact_weight",
+        "edge",
         "step_index",
         "phase",
         "phase_index",
@@ -230,6 +237,11 @@ class ReferenceSample:
         """Foot in contact (stance, transition windows included)."""
         self.contact_weight = np.zeros(2)
         """0 at touchdown -> 1 after t_a, 1 in stance, 1 -> 0 over the t_a before lift-off, 0 in swing."""
+        self.edge = np.zeros((2, 2))
+        """Edge contacts (:mod:`~toro_gym.planning.edge`), per foot: ``[:, 0]`` ``cop_edge``, the CoP's
+        rear bound from the sole's back (0) to its front edge (1: a line contact); ``[:, 1]`` the pivot
+        weight, 0 -> 1 as the moment about the front edge passes to the swing impedance. Zero without
+        edge contacts."""
         self.step_index = 0
         """0 before the first lift-off; k from the lift-off of step k (1-based) to that of step k + 1."""
         self.phase = 0.0
@@ -244,6 +256,7 @@ class ReferenceSample:
         s._feet[:] = self._feet
         s.contact[:] = self.contact
         s.contact_weight[:] = self.contact_weight
+        s.edge[:] = self.edge
         s.step_index, s.phase, s.phase_index, s.t = self.step_index, self.phase, self.phase_index, self.t
         return s
 
@@ -284,10 +297,13 @@ class WalkingReference:
         self.step_offset = np.zeros(2)
         """The (forward, left) offset of the upcoming steps from ``nominal_plan``, m (:meth:`replan`)."""
         self._set_stance_vrp()
-        self._swings = []
+        self._pivots = [bool(cfg.edge_contacts) and k >= 1 for k in range(n)]
+        """Step k lifts off by pivoting on its front edge (edge contacts: every step but the first)."""
+        self._swings: list[SwingTrajectory] = [None] * n  # type: ignore[list-item]
+        self._lift_poses: list[FootPose] = [None] * n  # type: ignore[list-item]
+        """Step k's flat stance pose before it lifts off (its swing starts there, or from its pivot)."""
         for k, s in enumerate(steps):
-            start = plan.feet_before(k)[s.foot]
-            self._swings.append(swing_between(cfg, start, s.pose))
+            self._set_swing(k, plan.feet_before(k)[s.foot], s.pose)
         # constant (pos, 0, 0, rpy, 0, 0) blocks of each foot's successive stances
         self._stat_blocks: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
         for foot in (LEFT, RIGHT):
@@ -381,6 +397,28 @@ class WalkingReference:
             feet[s.foot] = s.pose
         self.vrp_final = x0.copy() if self._n == 0 else 0.5 * (vrp_point(feet[LEFT]) + vrp_point(feet[RIGHT]))
 
+    def _set_swing(self, k: int, start: FootPose, target: FootPose) -> None:
+        """Step k's swing from its flat stance ``start`` (or, pivoting, from its lift-off pose on the
+        front edge) to ``target``."""
+        self._lift_poses[k] = start
+        if self._pivots[k]:
+            pos, _, _, rpy, _, _ = pivot_state(start.pos, start.rpy, self.config.toe_off_pitch, 0.0, 0.0)
+            start = FootPose.from_arrays(pos, rpy)
+        self._swings[k] = swing_between(self.config, start, target)
+
+    def _pivot_rates(self, k: int, T_p: float, T: float) -> np.ndarray:
+        """Coefficients (6, 6) of the correction that starts swing ``k`` (duration ``T``) with its pivot's
+        rates at lift-off (pivot time ``T_p``) and comes to rest at the swing's apex, in the normalised
+        time of the up part ``[0, swing_apex T]``."""
+        T = self.config.swing_apex * T
+        lift = self._lift_poses[k]
+        theta = self.config.toe_off_pitch
+        _, v, a, rpy, w, dw = pivot_state(lift.pos, lift.rpy, theta, PEAK_RATE * theta / T_p, 0.0)
+        rates, second = rpy_rates(rpy, w, dw)
+        v0 = np.concatenate([v, rates]) * T
+        a0 = np.concatenate([a, second]) * T**2
+        return quintic_coefficients(0.0, v0, a0, 0.0, 0.0, 0.0, 1.0)
+
     def _set_schedule(self) -> None:
         cfg = self.config
         self.schedule = sched = ContactSchedule(
@@ -406,20 +444,31 @@ class WalkingReference:
         entries: list[_Stance | _SwingPiece | _WarpedSwing] = []
         t_td = -math.inf
         for n, (lo, td, k) in enumerate(self.schedule.swings[foot]):
-            entries.append(_Stance(blocks[n], t_td, lo))
             sw = self._swings[k]
             clock, cut = self._clocks.get(k), self._cuts.get(k)
             if clock is not None:
                 T = clock.T
             else:  # a cut swing's pieces keep the duration they had before the cut
                 T = td - lo if cut is None else cut.T_before
+            fix = None
+            if self._pivots[k]:
+                t_ds = self._ds[k - 1]
+                T_p = (1.0 - self.config.cop_shift) * t_ds
+                entries.append(_Stance(blocks[n], t_td, lo, lo - t_ds, lo - T_p, self.config.toe_off_pitch))
+                fix = self._pivot_rates(k, T_p, T)
+            else:
+                entries.append(_Stance(blocks[n], t_td, lo))
             t_p = lo
             p_starts: list[float] = []
             pieces: list[_SwingPiece] = []
+            a, apex = 0.0, self.config.swing_apex
             for piece, w in zip(sw.pieces, sw.fractions):
                 p_starts.append(t_p)
-                pieces.append(_SwingPiece(piece, t_p, w * T, sw.planar_rotation, k))
+                if fix is not None and a < apex:  # the pieces are split at the apex
+                    piece = piece + reexpand(fix, a / apex, w / apex)
+                pieces.append(_SwingPiece(piece, t_p, w * T, sw.planar_rotation and fix is None, k))
                 t_p += w * T
+                a += w
             if clock is None:
                 keep = [i for i, t_p in enumerate(p_starts) if cut is None or t_p < cut.t_cut]
                 starts += [p_starts[i] for i in keep]
@@ -582,7 +631,7 @@ class WalkingReference:
         """Move every step that has not landed to its nominal pose plus ``offset`` (rotated by the
         step's yaw), with the stances on it, the swings to and from it and the VRP. A swing in the
         air is retargeted (:meth:`_retarget`) if its horizontal motion has ``RETARGET_MIN`` left."""
-        cfg, sched = self.config, self.schedule
+        sched = self.schedule
         nominal = self.nominal_plan.steps
         steps = list(self.plan.steps)
         count = [0, 0]  # steps of each foot so far = the index of its stance after this step
@@ -605,8 +654,8 @@ class WalkingReference:
             else:
                 # the swing starts from the previous foothold if that moved too, else where it
                 # started (the landed foothold, or the measured pose of relocate_stance_foot)
-                start = steps[j].pose if j in moved else self._swings[k].start
-                self._swings[k] = swing_between(cfg, start, pose)
+                start = steps[j].pose if j in moved else self._lift_poses[k]
+                self._set_swing(k, start, pose)
             steps[k] = Footstep(f, pose)
             moved.add(k)
             block = self._stat_blocks[f][count[f]]
@@ -736,7 +785,7 @@ class WalkingReference:
         block[3] = pose.rpy
         k_next = next((j for j in range(k + 1, self._n) if steps[j].foot == f), None)
         if k_next is not None:
-            self._swings[k_next] = swing_between(self.config, pose, steps[k_next].pose)
+            self._set_swing(k_next, pose, steps[k_next].pose)
         self.plan = FootstepPlan(self.plan.initial, tuple(steps))
         self._set_stance_vrp()
         self._ss[k] = t_land - lo
@@ -787,9 +836,7 @@ class WalkingReference:
         block = self._stat_blocks[foot][n]
         block[0] = pose.pos
         block[3] = pose.rpy
-        cfg = self.config
-        target = self.plan.steps[k].pose
-        self._swings[k] = swing_between(cfg, pose, target)
+        self._set_swing(k, pose, self.plan.steps[k].pose)
         self._feet_tl = tuple(self._foot_timeline(f) for f in (LEFT, RIGHT))
         self.revision += 1
         return True
@@ -843,9 +890,13 @@ class WalkingReference:
         for foot in (LEFT, RIGHT):
             fstarts, entries = self._feet_tl[foot]
             e = entries[bisect_right(fstarts, tc) - 1]
+            edge = out.edge[foot]
+            edge[0] = edge[1] = 0.0
             if isinstance(e, _Stance):
                 _stance_into(e.block, tc, e.t_touchdown, e.t_liftoff, t_a, feet, out.contact,
                              out.contact_weight, foot)
+                if tc >= e.t_shift:
+                    self._edge_into(e, tc, t_a, out, foot)
             else:
                 tmp, planar = self._swing_coords(e, tc)
                 self._coords_into(tmp, planar, out, foot)
@@ -855,6 +906,22 @@ class WalkingReference:
                 feet[1, foot, 2] = 0.0
                 feet[2, foot, 2] = 0.0
         return out
+
+    @staticmethod
+    def _edge_into(e: _Stance, t: float, t_a: float, out: ReferenceSample, foot: int) -> None:
+        """The CoP shift and the pivot of stance ``e`` at ``t >= e.t_shift`` (module ``planning.edge``)."""
+        edge = out.edge[foot]
+        if t < e.t_pivot:
+            edge[0] = (t - e.t_shift) / (e.t_pivot - e.t_shift)
+            return
+        T_p = e.t_liftoff - e.t_pivot
+        ramp = min(t_a, 0.5 * T_p)
+        edge[0] = 1.0
+        edge[1] = 1.0 if ramp <= 0.0 else min(1.0, (t - e.t_pivot) / ramp)
+        th, dth, ddth = pivot_pitch(t - e.t_pivot, e.pitch, T_p)
+        feet = out._feet
+        for i, row in enumerate(pivot_state(e.block[0], e.block[3], th, dth, ddth)):
+            feet[i, foot] = row
 
     def _quintic_basis(self, s: float, T: float) -> np.ndarray:
         """Rows d^i/dt^i (i = 0, 1, 2) of (1, s, ..., s^5), s = (t - t0) / T (a scratch buffer)."""
@@ -910,6 +977,7 @@ class WalkingReference:
         feet = np.empty((n, 6, 2, 3))
         contact = np.empty((n, 2), dtype=bool)
         weight = np.empty((n, 2))
+        edge = np.empty((n, 2, 2))
         step = np.empty(n, dtype=int)
         phase = np.empty(n)
         pidx = np.empty(n, dtype=int)
@@ -919,6 +987,7 @@ class WalkingReference:
             feet[k] = s._feet
             contact[k] = s.contact
             weight[k] = s.contact_weight
+            edge[k] = s.edge
             step[k], phase[k], pidx[k] = s.step_index, s.phase, s.phase_index
         out = {"t": times}
         for name, sl in SLICES.items():
@@ -927,7 +996,8 @@ class WalkingReference:
             ("foot_pos", "foot_vel", "foot_acc", "foot_rpy", "foot_angvel", "foot_angacc")
         ):
             out[name] = feet[:, j]
-        out.update(contact=contact, contact_weight=weight, step_index=step, phase=phase, phase_index=pidx)
+        out.update(contact=contact, contact_weight=weight, edge=edge, step_index=step, phase=phase,
+                   phase_index=pidx)
         return out
 
     def stance_foot(self, k: int) -> int:
