@@ -80,3 +80,37 @@ def plot_stance_velocity(rec: Recorder, path: Path, foot: int = 0) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_edge_contact(rec: Recorder, path: Path, foot: int = 1, before: float = 0.7,
+                      after: float = 0.4) -> None:
+    """Edge contacts (paper Section II-B, Fig. 5a): around ``foot``'s first lift-off after a double
+    support between steps, its measured CoP along the sole (ankle F/T) moving to the front edge and its
+    pitch (kinematics) against the reference's pivot."""
+    from toro_gym.constants import FOOT_LENGTH
+
+    t, c = rec.view("t"), rec.view("contact")[:, foot]
+    lo = np.flatnonzero(c[:-1] & ~c[1:]) + 1
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    if lo.size < 2:
+        axes[0].set_title("no lift-off after a double support")
+    else:
+        k = lo[1]
+        sel = (t > t[k] - before) & (t < t[k] + after)
+        cop = np.where(c[sel], rec.view("foot_cop_x")[sel, foot], np.nan)
+        axes[0].plot(t[sel], cop * 100, label="measured CoP x (ankle F/T)")
+        axes[0].axhline(FOOT_LENGTH / 2 * 100, color="k", ls="--", lw=1, label="front edge")
+        axes[0].axhline(-FOOT_LENGTH / 2 * 100, color="k", ls=":", lw=1, label="heel")
+        axes[0].set_ylabel("CoP along the sole [cm]")
+        axes[1].plot(t[sel], np.degrees(rec.view("foot_pitch")[sel, foot]), label="pitch (kinematics)")
+        axes[1].plot(t[sel], np.degrees(rec.view("foot_pitch_ref")[sel, foot]), ls="--", label="reference")
+        axes[1].set_ylabel("sole pitch, toe down [deg]")
+        for ax in axes:
+            ax.axvline(t[k], color="r", ls=":", lw=1)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        axes[0].set_title(f"{('left', 'right')[foot]} foot: CoP shift, pivot, lift-off at {t[k]:.2f} s")
+    axes[1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

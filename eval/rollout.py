@@ -136,12 +136,14 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")
     if args.plots is not None:
-        from eval.figures import plot_normal_force, plot_stance_velocity, plot_tracking
+        from eval.figures import plot_edge_contact, plot_normal_force, plot_stance_velocity, plot_tracking
 
         args.plots.mkdir(parents=True, exist_ok=True)
         plot_tracking(rec, args.plots / "tracking.png", title=f"{args.terrain}, seed {args.seed}")
         plot_normal_force(rec, args.plots / "normal_force.png")
         plot_stance_velocity(rec, args.plots / "stance_velocity.png")
+        if cfg.gait is not None and cfg.gait.edge_contacts:
+            plot_edge_contact(rec, args.plots / "edge_contact.png")
     if video is not None:
         video.save(args.video)
     return 0

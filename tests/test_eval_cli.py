@@ -14,7 +14,9 @@ ROLLOUT_KEYS = {
     "terrain", "seed", "sim_seconds", "fell", "fall_time_s", "distance_m", "mean_speed_mps", "steps_taken",
     "dcm_err_mean_mm", "dcm_err_max_mm", "com_err_mean_mm", "com_err_max_mm", "touchdown_err_max_cm",
     "tau_max_jump_Nm", "stance_foot_angvel_rms", "stance_foot_vel_rms", "waist_tilt_max_deg", "qp_nonoptimal",
-    "torque_clipped_ticks", "controller_us_median", "controller_us_p99", "rtf",
+    "torque_clipped_ticks", "controller_us_median", "controller_us_p99", "rtf", "foot_err_max_cm",
+    "torque_peak_frac", "energy_J", "energy_J_per_m", "base_estimator", "est_rp_rms_deg", "est_yaw_drift_deg",
+    "est_vel_rms_mps", "est_drift_pct",
 }
 
 

@@ -289,3 +289,24 @@ def test_early_touchdown_stops_pushing_the_swing_foot_into_the_mattress():
     assert landings >= 2 and none == 0
     assert not fell_on and not fell_off
     assert on < 0.4 * off
+
+
+def test_swing_error_energy_and_torque_peak_metrics_from_their_definitions():
+    """``foot_err_max_cm``: the largest distance between a swinging sole and its reference (stance ticks
+    left out); ``energy_J``: the integral of ``sum |tau qdot|``; ``torque_peak_frac``: the largest
+    ``|tau| / limit``; recomputed here from the recorded arrays of a short walk."""
+    cfg = default_config("flat", 4.0, n_steps=2)
+    metrics, rec, loop = run_closed_loop(cfg, 4.0, seed=0)
+    assert metrics["distance_m"] > 0.1
+    swing = ~rec.view("contact")
+    assert swing.any() and (~swing).any()
+    err = [np.linalg.norm(rec.feet[k, i] - rec.feet_ref[k, i]) for k, i in zip(*np.nonzero(swing))]
+    assert metrics["foot_err_max_cm"] == pytest.approx(100 * max(err), rel=1e-12)
+    lim = loop.tau_limit[loop.torque_idx]
+    assert metrics["torque_peak_frac"] == pytest.approx(np.max(np.abs(rec.view("tau")) / lim), rel=1e-12)
+    assert 0.0 < metrics["torque_peak_frac"] <= 1.0
+    assert metrics["energy_J"] == pytest.approx(rec.view("power").sum() * CONTROL_DT, rel=1e-12)
+    # the last tick's power from the loop's own encoders and torques
+    idx = loop.state.torque_idx
+    assert rec.power[rec.k - 1] == pytest.approx(np.abs(loop.state.tau[idx] * loop.state.v[6 + idx]).sum())
+    assert metrics["energy_J_per_m"] == pytest.approx(metrics["energy_J"] / metrics["distance_m"])

@@ -40,7 +40,14 @@ class Recorder:
         self.waist_cos_tilt = np.zeros(n)
         """Cosine of the waist's tilt: the angle between its z axis and the world's."""
         self.f_grf = np.zeros((n, 2, 6))
+        self.foot_pitch = np.zeros((n, 2))
+        """Each sole's pitch (toe down > 0, from the kinematics), rad."""
+        self.foot_pitch_ref = np.zeros((n, 2))
+        self.foot_cop_x = np.zeros((n, 2))
+        """Each sole's measured CoP along its own x axis, from its centre (F/T), m; 0 without load."""
         self.tau = np.zeros((n, self.n_tau))
+        self.power = np.zeros(n)
+        """Mechanical power of the torque-controlled joints, ``sum_j |tau_j qdot_j|`` (encoders), W."""
         self.controller_us = np.zeros(n)
         self.clipped = np.zeros(n, dtype=np.int32)
         self.qp_nonoptimal = np.zeros(n, dtype=bool)
@@ -82,7 +89,17 @@ class Recorder:
         self.angmom[k] = state.momentum[3:6]
         self.waist_cos_tilt[k] = state.R_waist[2, 2]
         self.f_grf[k] = state.f_grf
-        self.tau[k] = state.tau[state.torque_idx]
+        R, w = state.feet_R, state.wrench
+        for i in range(2):
+            self.foot_pitch[k, i] = math.asin(max(-1.0, min(1.0, -R[i, 2, 0])))
+            # the CoP's x on the sole: -tau_y / f_z in the sole frame
+            fz = R[i, 0, 2] * w[i, 0] + R[i, 1, 2] * w[i, 1] + R[i, 2, 2] * w[i, 2]
+            ty = R[i, 0, 1] * w[i, 3] + R[i, 1, 1] * w[i, 4] + R[i, 2, 1] * w[i, 5]
+            self.foot_cop_x[k, i] = -ty / fz if fz > 20.0 else 0.0
+        self.foot_pitch_ref[k] = plan.foot_rpy[:, 1]
+        idx = state.torque_idx
+        self.tau[k] = state.tau[idx]
+        self.power[k] = float(np.abs(self.tau[k] * state.v[6 + idx]).sum())
         self.controller_us[k] = state.controller_us
         self.clipped[k] = state.clipped
         self.qp_nonoptimal[k] = state.qp_nonoptimal
@@ -163,8 +180,17 @@ def _rms_norm(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(x**2, axis=1)))) if x.size else 0.0
 
 
-def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: float) -> dict:
-    """The ``eval.rollout`` JSON metrics (units in the key names)."""
+def foot_errors(rec: Recorder) -> np.ndarray:
+    """Distance (m) between actual and planned sole centre at every tick a foot swings (its planned
+    contact off), both feet; empty without a swing."""
+    swing = ~rec.view("contact")
+    return np.linalg.norm(rec.view("feet") - rec.view("feet_ref"), axis=2)[swing]
+
+
+def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: float,
+                    tau_limit: np.ndarray | None = None) -> dict:
+    """The ``eval.rollout`` JSON metrics (units in the key names); ``tau_limit`` (the torque joints'
+    limits, N m) gives ``torque_peak_frac``."""
     k = rec.k
     t = rec.view("t")
     com, com_ref = rec.view("com"), rec.view("com_ref")
@@ -187,6 +213,9 @@ def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: 
     sim_s = float(t[-1]) if k else 0.0
     distance = float(rec.com_true[k - 1, 0] - rec.com_true[0, 0]) if k else 0.0
     us = rec.view("controller_us")
+    fe = foot_errors(rec)
+    energy = float(rec.view("power").sum() * CONTROL_DT)
+    peak = float((np.abs(tau) / tau_limit).max()) if k and tau_limit is not None else 0.0
     return {
         "sim_seconds": sim_s,
         "fell": bool(fell),
@@ -206,7 +235,11 @@ def rollout_metrics(rec: Recorder, fell: bool, fall_time: float | None, wall_s: 
         "est_vel_rms_mps": _rms(rec.view("est_vel_err")),
         "est_drift_pct": 100.0 * float(rec.est_pos_err_xy[k - 1]) / walked if k and walked > 0.01 else 0.0,
         "touchdown_err_max_cm": float(td.max() * 100) if td.size else 0.0,
+        "foot_err_max_cm": float(fe.max() * 100) if fe.size else 0.0,
         "tau_max_jump_Nm": tau_jump,
+        "torque_peak_frac": peak,
+        "energy_J": energy,
+        "energy_J_per_m": energy / distance if distance > 0.1 else 0.0,
         "stance_foot_angvel_rms": _rms_norm(stance_w),
         "stance_foot_vel_rms": _rms_norm(stance_v),
         "waist_tilt_max_deg": tilt_deg(float(rec.view("waist_cos_tilt").min())) if k else 0.0,

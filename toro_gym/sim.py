@@ -694,7 +694,7 @@ def run_loop(
             fall_time = loop.t
             break
     wall = time.perf_counter() - wall0
-    metrics = rollout_metrics(rec, fall_time is not None, fall_time, wall)
+    metrics = rollout_metrics(rec, fall_time is not None, fall_time, wall, loop.tau_limit[loop.torque_idx])
     return metrics, rec, loop
 
 

@@ -709,7 +709,9 @@ class WalkEnv(gym.Env):
         if self.recorder is None:
             raise ValueError("WalkEnv.rollout_metrics: create the env with record=True")
         fell = self._fall_time is not None
-        return rollout_metrics(self.recorder, fell, self._fall_time if fell else None, self._wall_s)
+        loop = self.loop
+        return rollout_metrics(self.recorder, fell, self._fall_time if fell else None, self._wall_s,
+                               loop.tau_limit[loop.torque_idx])
 
     # ------------------------------------------------------------------ rendering
     def render(self):
