@@ -15,16 +15,20 @@ import sys
 from pathlib import Path
 
 from eval._io import single_threaded_blas
-from toro_gym.scenarios import default_config
+from toro_gym.scenarios import EXPERIMENTS, default_config, experiment, plan_seconds
 from toro_gym.sim import BASE_ESTIMATORS, Push, SimConfig, run_closed_loop
 from toro_gym.terrain import TERRAINS
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m eval.rollout", description=__doc__.splitlines()[0])
-    p.add_argument("--terrain", default="flat", choices=TERRAINS)
+    p.add_argument("--terrain", default=None, choices=TERRAINS, help="default: flat, or the scenario's")
+    p.add_argument("--scenario", default=None, choices=tuple(EXPERIMENTS),
+                   help="a named experiment (toro_gym.scenarios.EXPERIMENTS): its terrain and gait, which "
+                        "the other flags override")
     p.add_argument("--policy", default="baseline", help="'baseline' (the model-based controller)")
-    p.add_argument("--seconds", type=float, default=20.0, help="simulated time, s")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="simulated time, s (default 20, or the scenario's whole plan)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--step-length", type=float, default=None, help="m (default: the terrain's, see README)")
     p.add_argument("--step-width", type=float, default=None, help="lateral distance between the feet, m")
@@ -59,9 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
-    """The :class:`SimConfig` the CLI arguments describe: the terrain's default experiment
-    (:mod:`toro_gym.scenarios`) with the given overrides (raises ValueError on bad values)."""
-    overrides = {
+    """The :class:`SimConfig` the CLI arguments describe: the terrain's default experiment, or the named
+    one (:mod:`toro_gym.scenarios`), with the given overrides (raises ValueError on bad values); sets
+    ``args.terrain`` and ``args.seconds`` where they were left to their defaults."""
+    terrain, overrides = experiment(args.scenario) if args.scenario is not None else ("flat", {})
+    args.terrain = args.terrain or terrain
+    overrides.update({
         name: value
         for name, value in (
             ("step_length", args.step_length), ("step_width", args.step_width), ("n_steps", args.steps),
@@ -70,7 +77,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             ("toe_off_pitch", args.toe_off_pitch),
         )
         if value is not None
-    }
+    })
+    if args.seconds is None:
+        args.seconds = 20.0
+        if args.scenario is not None:
+            args.seconds = plan_seconds(default_config(args.terrain, 20.0, **overrides).gait)
     cfg = default_config(args.terrain, args.seconds, **overrides)
     wbc = dataclasses.replace(
         cfg.wbc, stabilization=not args.no_stabilization, wrench_transition=not args.no_wrench_transition

@@ -153,3 +153,41 @@ def test_fall_trace_records_every_env_step(capsys, tmp_path):
     png = tmp_path / "trace.png"
     assert fall_trace.main(["--seeds", "0", "--seconds", "0.2", "--from", "1", "--png", str(png)]) == 2
     assert "before --from" in capsys.readouterr().err and not png.exists()
+
+
+def test_scenario_sets_terrain_gait_and_seconds_and_flags_override_it():
+    from toro_gym.scenarios import plan_seconds
+
+    args = rollout.build_parser().parse_args(["--scenario", "edge_flat"])
+    cfg = rollout.config_from_args(args)
+    assert args.terrain == "flat" and cfg.gait.edge_contacts and cfg.gait.step_length == 0.55
+    assert cfg.gait.com_height == cfg.wbc.com_height == 0.88 and cfg.gait.n_steps == 20
+    assert args.seconds == pytest.approx(plan_seconds(cfg.gait)) == pytest.approx(1.0 + 20 * 1.5 - 0.4 + 1.0)
+    argv = ["--scenario", "edge_grass", "--step-length", "0.2", "--seconds", "5"]
+    args = rollout.build_parser().parse_args(argv)
+    cfg = rollout.config_from_args(args)
+    assert args.terrain == "grass" and cfg.gait.step_length == 0.2 and cfg.gait.edge_contacts
+    assert args.seconds == 5.0
+    with pytest.raises(SystemExit):
+        rollout.main(["--scenario", "moonwalk"])
+
+
+def test_speed_table_rows_run_the_command_they_print():
+    """Each ladder run's command, parsed by eval.rollout, is the configuration the row ran; the ladder
+    climbs to the legs' reach; a mattress run has the steps to cross the mattress."""
+    from eval import speed_table
+    from toro_gym.planning.footsteps import GaitConfig
+    from toro_gym.sim import step_reach
+
+    for terrain, edge in (("flat", True), ("mattress", False)):
+        runs = speed_table.family_commands(terrain, 0.5, 0.15, 0.9, edge, 3)
+        reach = step_reach(GaitConfig(t_ss=0.5, t_ds=0.15, com_height=0.9, edge_contacts=edge))
+        assert [r["step_length"] for r in runs] == sorted(r["step_length"] for r in runs)
+        assert reach - 0.01 < runs[-1]["step_length"] <= reach
+        for run in runs:
+            argv = run["command"].split()[3:]
+            args = rollout.build_parser().parse_args(argv)
+            assert rollout.config_from_args(args) == speed_table.run_config(run)
+            assert args.seconds == run["seconds"] and args.seed == 3
+            if terrain == "mattress":
+                assert (run["steps"] - 1) * run["step_length"] >= speed_table.MATTRESS_END

@@ -44,6 +44,32 @@ GAITS: dict[str, dict[str, float]] = {
                   swing_horizontal_start=0.25),
 }
 
+EXPERIMENTS: dict[str, tuple[str, dict[str, float]]] = {
+    "edge_flat": ("flat", dict(step_length=0.55, t_ss=1.1, t_ds=0.4, com_height=0.88, edge_contacts=True,
+                               n_steps=20)),
+    "edge_grass": ("grass", dict(step_length=0.25, t_ss=1.2, t_ds=0.5, edge_contacts=True, n_steps=20)),
+}
+"""Named experiments beyond the terrains' defaults: ``name -> (terrain, GaitConfig overrides)``
+(``eval.rollout --scenario NAME``). ``edge_flat``: the paper's edge-contact walk (Section V, Fig. 5a: 55 cm
+steps at 1.1 / 0.4 s, 20 steps), at a CoM height of 0.88 m: the model's legs (0.84 m, hip to ankle) do
+not reach a 55-cm step at 0.96 m (``toro_gym.sim.step_reach``: 0.40 m with edge contacts, 0.32 m
+flat-footed) and at 0.90 m the front foot lands at the end of its reach and rolls (measured, docs/gaits.md).
+``edge_grass``: the paper's grass walk with edge contacts (25 cm at 1.2 / 0.5 s)."""
+
+
+def experiment(name: str) -> tuple[str, dict[str, float]]:
+    """The terrain and gait overrides of the named experiment (``ValueError`` listing the names)."""
+    check_choice("experiment", "name", name, tuple(EXPERIMENTS))
+    terrain, gait = EXPERIMENTS[name]
+    return terrain, dict(gait)
+
+
+def plan_seconds(gait: GaitConfig) -> float:
+    """How long a gait's plan lasts, standing start and end included, s."""
+    walking = gait.n_steps * (gait.t_ss + gait.t_ds) - (gait.t_ds if gait.n_steps else 0.0)
+    return gait.t_init + walking + gait.t_final
+
+
 ON_FEATURE_S: dict[str, float] = {"mattress": 26.0}
 """When a terrain's experiment has the robot on its feature, s, for the terrains where that is not from
 the start: the mattress experiment (0.10 m steps every 2 s) steps onto its mattress, 1 m ahead, after
