@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="write the metrics here")
     p.add_argument("--plots", type=Path, default=None, help="write paper-style PNG figures here")
     p.add_argument("--video", type=Path, default=None, help="write a video (.mp4 or .gif) here")
+    p.add_argument("--camera-azimuth", type=float, default=120.0,
+                   help="the video's tracking camera, deg about the vertical (90: from the side)")
     return p
 
 
@@ -101,8 +103,9 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
 class VideoWriter:
     """Offscreen frames of the robot (tracking camera) collected during the rollout."""
 
-    def __init__(self, width: int = 640, height: int = 480):
+    def __init__(self, width: int = 640, height: int = 480, azimuth: float = 120.0):
         self.size = (height, width)
+        self.azimuth = azimuth
         self.renderer = None
         self.frames = []
 
@@ -114,7 +117,7 @@ class VideoWriter:
             self.cam = mujoco.MjvCamera()
             self.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
             self.cam.trackbodyid = loop.model.body("pelvis").id
-            self.cam.distance, self.cam.elevation, self.cam.azimuth = 3.2, -15.0, 120.0
+            self.cam.distance, self.cam.elevation, self.cam.azimuth = 3.2, -15.0, self.azimuth
         self.renderer.update_scene(loop.data, self.cam)
         self.frames.append(self.renderer.render().copy())
 
@@ -137,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_from_args(args)
     except ValueError as err:
         raise SystemExit(f"error: {err}") from None
-    video = VideoWriter() if args.video is not None else None
+    video = VideoWriter(azimuth=args.camera_azimuth) if args.video is not None else None
     metrics, rec, _ = run_closed_loop(cfg, args.seconds, args.seed, frame_callback=video)
     result = {"terrain": args.terrain, "seed": args.seed, "policy": args.policy,
               "base_estimator": cfg.base_estimator, "paper": args.paper, **metrics}

@@ -3,10 +3,11 @@
     python -m eval.speed_table --terrains flat grass gravel mattress --json out/speed.json \
         --markdown out/speed.md
 
-A gait family is a timing (``TIMINGS``: single / double support), a CoM height (``COM_HEIGHTS``, the
-plan's and the controller's) and the feet (flat-footed, or with the paper's edge contacts). In each
-family the step length climbs a ladder (``LADDER``: fractions of the legs' reach,
-:func:`toro_gym.sim.step_reach`, to the centimetre) and stops at the first fall. Each run is
+A gait family is a timing (``TIMINGS`` and the terrain's own: single / double support), a CoM height
+(``COM_HEIGHTS``, the plan's and the controller's) and the feet (flat-footed, or with the paper's edge
+contacts). In each family the step length climbs a ladder (``LADDER``: fractions of the legs' reach,
+:func:`toro_gym.sim.step_reach`, to the centimetre) up to the first fall, then bisects ``BISECT`` times
+between the longest walk and the shortest fall (to the centimetre). Each run is
 ``eval.rollout`` of the terrain's experiment (its step height and swing shape) with that gait, the
 default base estimator, ``--seed`` (terrain and sensor noise), for ``STEPS`` steps (on the mattress at
 least as many as cross its far edge); every row carries that command. A fall is run again with the
@@ -29,15 +30,18 @@ from pathlib import Path
 
 from eval._io import emit_json, map_episodes, single_threaded_blas
 from toro_gym.constants import GRAVITY, TOTAL_MASS
-from toro_gym.scenarios import default_config
+from toro_gym.scenarios import GAITS, default_config
 from toro_gym.terrain import TERRAINS
 
-TIMINGS = ((1.1, 0.4), (0.7, 0.3), (0.5, 0.15), (0.4, 0.1))
-"""(t_ss, t_ds) of the families, s: the paper's edge-contact timing, its flat timing, two faster."""
+TIMINGS = ((1.1, 0.4), (0.7, 0.3), (0.5, 0.15), (0.4, 0.1), (0.35, 0.1))
+"""(t_ss, t_ds) of the families, s: the paper's edge-contact timing, its flat timing, three faster (and
+each terrain's own, ``toro_gym.scenarios.GAITS``)."""
 COM_HEIGHTS = (0.96, 0.90, 0.85)
 """CoM heights of the families, m (0.96: the standing robot's)."""
-LADDER = (0.5, 0.7, 0.85, 1.0)
+LADDER = (0.3, 0.5, 0.7, 0.85, 1.0)
 """Step lengths of a family, as fractions of its reach."""
+BISECT = 2
+"""Bisections between a family's longest walk and its first fall."""
 STEPS = 20
 MATTRESS_END = 3.3
 """On the mattress a run has at least the steps that bring the feet this far, m (its far edge: 3 m)."""
@@ -51,17 +55,23 @@ def family_commands(terrain: str, t_ss: float, t_ds: float, com_height: float, e
 
     gait = GaitConfig(t_ss=t_ss, t_ds=t_ds, com_height=com_height, edge_contacts=edge)
     reach = step_reach(gait)
-    runs = []
-    for frac in LADDER:
-        length = math.floor(frac * reach * 100) / 100
-        steps = STEPS if terrain != "mattress" else max(STEPS, math.ceil(MATTRESS_END / length) + 1)
-        seconds = round(gait.t_init + steps * (t_ss + t_ds) - t_ds + gait.t_final, 3)
-        cmd = (f"python -m eval.rollout --terrain {terrain} --step-length {length:g} --t-ss {t_ss:g} "
-               f"--t-ds {t_ds:g} --com-height {com_height:g}{' --edge-contacts' if edge else ''} "
-               f"--steps {steps} --seconds {seconds:g} --seed {seed}")
-        runs.append(dict(terrain=terrain, step_length=length, t_ss=t_ss, t_ds=t_ds, com_height=com_height,
-                         edge_contacts=edge, steps=steps, seconds=seconds, seed=seed, command=cmd))
-    return runs
+    return [gait_run(terrain, math.floor(frac * reach * 100) / 100, t_ss, t_ds, com_height, edge, seed)
+            for frac in LADDER]
+
+
+def gait_run(terrain: str, length: float, t_ss: float, t_ds: float, com_height: float, edge: bool,
+             seed: int) -> dict:
+    """One run: the gait and its ``eval.rollout`` command."""
+    from toro_gym.planning.footsteps import GaitConfig
+
+    gait = GaitConfig(t_ss=t_ss, t_ds=t_ds, com_height=com_height, edge_contacts=edge)
+    steps = STEPS if terrain != "mattress" else max(STEPS, math.ceil(MATTRESS_END / length) + 1)
+    seconds = round(gait.t_init + steps * (t_ss + t_ds) - t_ds + gait.t_final, 3)
+    cmd = (f"python -m eval.rollout --terrain {terrain} --step-length {length:g} --t-ss {t_ss:g} "
+           f"--t-ds {t_ds:g} --com-height {com_height:g}{' --edge-contacts' if edge else ''} "
+           f"--steps {steps} --seconds {seconds:g} --seed {seed}")
+    return dict(terrain=terrain, step_length=length, t_ss=t_ss, t_ds=t_ds, com_height=com_height,
+                edge_contacts=edge, steps=steps, seconds=seconds, seed=seed, command=cmd)
 
 
 def run_config(run: dict, base_estimator: str = "iekf"):
@@ -100,16 +110,35 @@ def run_gait(run: dict, base_estimator: str = "iekf") -> dict:
 
 
 def run_family(runs: list[dict]) -> list[dict]:
-    """The ladder of one family up to its first fall (which is run again with the ideal estimator)."""
+    """The ladder of one family up to its first fall, then ``BISECT`` bisections between its longest
+    walk and its shortest fall; every fall is run again with the ideal estimator."""
     single_threaded_blas()
-    rows = []
-    for run in runs:
+    rows: list[dict] = []
+
+    def add(run: dict) -> dict:
         row = run_gait(run)
-        rows.append(row)
         if row["fell"]:
             row["ideal_fell"] = run_gait(run, "ideal")["fell"]
+        rows.append(row)
+        return row
+
+    walked, fell = 0.0, None
+    for run in runs:
+        if add(run)["fell"]:
+            fell = run["step_length"]
             break
-    return rows
+        walked = run["step_length"]
+    for _ in range(BISECT if fell is not None and walked > 0.0 else 0):
+        length = math.floor((walked + fell) / 2 * 100) / 100
+        if not walked < length < fell:
+            break
+        r = runs[0]
+        if add(gait_run(r["terrain"], length, r["t_ss"], r["t_ds"], r["com_height"], r["edge_contacts"],
+                        r["seed"]))["fell"]:
+            fell = length
+        else:
+            walked = length
+    return sorted(rows, key=lambda r: r["step_length"])
 
 
 def markdown(rows: list[dict]) -> str:
@@ -146,6 +175,12 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def timings(terrain: str) -> tuple[tuple[float, float], ...]:
+    """``TIMINGS`` and the terrain's own experiment's timing, slowest first."""
+    own = (GAITS[terrain]["t_ss"], GAITS[terrain]["t_ds"])
+    return tuple(sorted(set(TIMINGS) | {own}, key=lambda t: -(t[0] + t[1])))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m eval.speed_table", description=__doc__.splitlines()[0])
     p.add_argument("--terrains", nargs="+", default=["flat"], choices=TERRAINS)
@@ -160,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     single_threaded_blas()
     families = [family_commands(terrain, t_ss, t_ds, z, edge, args.seed)
-                for terrain in args.terrains for t_ss, t_ds in TIMINGS for z in COM_HEIGHTS
+                for terrain in args.terrains for t_ss, t_ds in timings(terrain) for z in COM_HEIGHTS
                 for edge in (False, True)]
     rows = [r for fam in map_episodes(run_family, families, args.workers) for r in fam]
     fastest = {}
