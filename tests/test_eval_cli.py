@@ -191,3 +191,32 @@ def test_speed_table_rows_run_the_command_they_print():
             assert args.seconds == run["seconds"] and args.seed == 3
             if terrain == "mattress":
                 assert (run["steps"] - 1) * run["step_length"] >= speed_table.MATTRESS_END
+
+
+def test_speed_table_family_climbs_to_the_first_fall_then_bisects(monkeypatch):
+    """With a stand-in rollout that falls above 0.37 m (and on the ideal estimator above 0.40 m), a
+    family's rows are its ladder up to the first fall and two bisections between the longest walk and
+    the shortest fall, each fall run again on the ideal estimator."""
+    from eval import speed_table
+
+    calls = []
+
+    def fake(run, base_estimator="iekf"):
+        calls.append((run["step_length"], base_estimator))
+        limit = 0.37 if base_estimator == "iekf" else 0.40
+        return {**run, "fell": run["step_length"] > limit}
+
+    monkeypatch.setattr(speed_table, "run_gait", fake)
+    runs = speed_table.family_commands("flat", 0.7, 0.3, 0.96, True, 0)  # reach 0.417: 0.12 ... 0.41
+    rows = speed_table.run_family(runs)
+    lengths = [r["step_length"] for r in rows]
+    ladder = [r["step_length"] for r in runs]
+    first_fall = next(x for x in ladder if x > 0.37)
+    assert lengths == sorted(lengths) and set(ladder[: ladder.index(first_fall) + 1]) <= set(lengths)
+    walked = max(x for x in lengths if x <= 0.37)
+    fell = min(x for x in lengths if x > 0.37)
+    assert fell - walked <= 0.03 and len(lengths) == ladder.index(first_fall) + 1 + speed_table.BISECT
+    for r in rows:
+        assert ("ideal_fell" in r) == r["fell"]
+        if r["fell"]:
+            assert r["ideal_fell"] == (r["step_length"] > 0.40)
