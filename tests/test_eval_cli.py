@@ -220,3 +220,15 @@ def test_speed_table_family_climbs_to_the_first_fall_then_bisects(monkeypatch):
         assert ("ideal_fell" in r) == r["fell"]
         if r["fell"]:
             assert r["ideal_fell"] == (r["step_length"] > 0.40)
+
+
+def test_every_named_experiment_is_a_valid_configuration():
+    """Each of scenarios.EXPERIMENTS builds (the reach check included) on its terrain, with its gait."""
+    from toro_gym.scenarios import EXPERIMENTS
+
+    for name, (terrain, gait) in EXPERIMENTS.items():
+        args = rollout.build_parser().parse_args(["--scenario", name])
+        cfg = rollout.config_from_args(args)
+        assert args.terrain == terrain and cfg.terrain.name == terrain
+        for field, value in gait.items():
+            assert getattr(cfg.gait, field) == value, (name, field)

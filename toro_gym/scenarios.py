@@ -48,13 +48,18 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, float]]] = {
     "edge_flat": ("flat", dict(step_length=0.55, t_ss=1.1, t_ds=0.4, com_height=0.88, edge_contacts=True,
                                n_steps=20)),
     "edge_grass": ("grass", dict(step_length=0.25, t_ss=1.2, t_ds=0.5, edge_contacts=True, n_steps=20)),
+    "fastest_flat": ("flat", dict(step_length=0.39, t_ss=0.35, t_ds=0.1, edge_contacts=True, n_steps=20)),
+    "fastest_grass": ("grass", dict(step_length=0.44, t_ss=0.7, t_ds=0.3, com_height=0.9, edge_contacts=True,
+                                    n_steps=20)),
+    "fastest_gravel": ("gravel", dict(step_length=0.28, t_ss=0.35, t_ds=0.1, edge_contacts=True, n_steps=20)),
 }
 """Named experiments beyond the terrains' defaults: ``name -> (terrain, GaitConfig overrides)``
 (``eval.rollout --scenario NAME``). ``edge_flat``: the paper's edge-contact walk (Section V, Fig. 5a: 55 cm
 steps at 1.1 / 0.4 s, 20 steps), at a CoM height of 0.88 m: the model's legs (0.84 m, hip to ankle) do
 not reach a 55-cm step at 0.96 m (``toro_gym.sim.step_reach``: 0.40 m with edge contacts, 0.32 m
 flat-footed) and at 0.90 m the front foot lands at the end of its reach and rolls (measured, docs/gaits.md).
-``edge_grass``: the paper's grass walk with edge contacts (25 cm at 1.2 / 0.5 s)."""
+``edge_grass``: the paper's grass walk with edge contacts (25 cm at 1.2 / 0.5 s). ``fastest_*``: the
+fastest gait of ``eval.speed_table`` (seed 0) that walked its 20 steps on that terrain (docs/gaits.md)."""
 
 
 def experiment(name: str) -> tuple[str, dict[str, float]]:
