@@ -266,3 +266,15 @@ def test_the_rear_foot_pivots_on_its_edge_with_continuous_torques():
     pts = np.array(edge_pts)
     assert np.ptp(pts[:, 0]) < 0.01 and np.ptp(pts[:, 2]) < 0.01  # pivoting on the edge, not sliding
     assert max(pitch) > 0.75 * cfg.gait.toe_off_pitch
+
+
+def test_steps_shorter_than_the_sole_do_not_pivot():
+    """A step that starts less than a sole length behind the stance foot keeps its foot flat: the default
+    0.15-m gait with edge contacts is the same reference, sample for sample, as without."""
+    short = dataclasses.replace(GAIT, step_length=0.15)
+    a, b = _reference(short), _reference(dataclasses.replace(short, edge_contacts=False))
+    t = np.linspace(0.0, a.duration, 997)
+    sa, sb = a.sample_many(t), b.sample_many(t)
+    for key in sa:
+        np.testing.assert_array_equal(sa[key], sb[key])
+    assert _reference().sample_many(t)["edge"].any()  # the 0.35-m steps do

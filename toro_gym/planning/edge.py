@@ -1,7 +1,8 @@
 """Edge contacts (paper Section II-B): the rear foot rolls onto its front edge, pivots on it, lifts off.
 
-With ``GaitConfig.edge_contacts``, the double support before every lift-off but the first (the rear
-foot, behind the stance foot) is split at ``cop_shift``::
+With ``GaitConfig.edge_contacts``, the double support before the lift-off of a foot at least a sole length
+behind the stance foot (the rear foot; never the first step, from side by side) is split at
+``cop_shift``::
 
     t_shift = t_lo - t_ds        t_pivot = t_lo - T_p,  T_p = (1 - cop_shift) t_ds        t_lo
     |-- CoP shift: the foot flat, --|-- pivot: the foot turns about its front edge, --|-- swing
@@ -28,6 +29,12 @@ the (shrunk) sole ``[-c_y, c_y]`` to the edge line ``[L/2, L/2]`` as ``cop_edge`
 contact is a line contact (5 wrench components: ``m_grf`` between 6 and 12 in the paper's footnote) when
 the pivot starts; the moment about the edge, which a line contact cannot resist, is the swing
 impedance's (24) with the pivot weight, so the foot's pitch tracks its quintic.
+
+**The VRP is left as planned.** In the double support the VRP moves linearly from the rear foot's centre
+to the front foot's; at the pivot's start (half way with ``cop_shift`` = 0.5) it is ``S / 2`` ahead of the
+rear centre for a step ``S``, which is at least ``min(L/2, S - L/2)``: ahead of the rear foot's front edge
+or of the front foot's heel. So while the rear foot can push only at its edge, the VRP lies in the hull of
+that edge and the front sole, and the QP can realize it without moving a waypoint.
 """
 
 from __future__ import annotations

@@ -86,9 +86,11 @@ class GaitConfig:
     paper's); > 0 lifts the foot vertically first, which clears the edge of a raised surface just
     ahead of a trailing foot (a mattress patch of the mixed course)."""
     edge_contacts: bool = False
-    """Walk with edge contacts (paper Section II-B): before each lift-off but the first, the rear
-    foot's CoP moves to its front edge, then the foot pivots on that edge (its pitch a quintic) and
-    lifts off at the pivot's largest angular velocity (``WalkingReference``, module docstring)."""
+    """Walk with edge contacts (paper Section II-B): before each lift-off of a foot at least a sole length
+    behind the stance foot, the rear foot's CoP moves to its front edge, then the foot pivots on that edge
+    (its pitch a quintic) and lifts off at the pivot's largest angular velocity
+    (``toro_gym.planning.edge``). Off by default: the default gaits' 0.15 m steps are shorter than the
+    sole, so they do not pivot anyway."""
     toe_off_pitch: float = 0.4
     """rad, the rear sole's pitch (toe down) at lift-off with ``edge_contacts``."""
     cop_shift: float = 0.5

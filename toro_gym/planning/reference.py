@@ -70,7 +70,7 @@ import numpy as np
 
 from toro_gym._jit import kernel
 from toro_gym._validate import check_range
-from toro_gym.constants import GRAVITY, LEFT, RIGHT
+from toro_gym.constants import FOOT_LENGTH, GRAVITY, LEFT, RIGHT
 from toro_gym.planning.dcm import SLICES, DcmTrajectory, anchored_solution, merge_knots
 from toro_gym.planning.edge import PEAK_RATE, pivot_pitch, pivot_state, reexpand, rpy_rates
 from toro_gym.planning.footsteps import (
@@ -172,6 +172,23 @@ class _Floor:
 
 _MONOTONE_S = np.linspace(0.0, 1.0, 65)
 """Where a swing's new clock is checked to run forward (:meth:`WalkingReference._retime`)."""
+
+
+def _pivoting_steps(plan: FootstepPlan, edge_contacts: bool) -> list[bool]:
+    """With edge contacts, the steps whose foot lifts off by rolling onto its front edge: those that start
+    at least a sole length (``FOOT_LENGTH``) behind the stance foot, along the lifting foot's heading. A
+    shorter step has the rear sole's front edge ahead of the front sole's heel (the feet overlap
+    lengthwise): moving the rear CoP to its edge would put it ahead of the front foot's, and the QP's
+    split between the feet becomes ill-conditioned (measured at 0.15 m: torque steps of 90-120 N m
+    between ticks, 5-17 without). Decided on the plan as given (replans do not change it)."""
+    feet = list(plan.initial)
+    pivots = []
+    for s in plan.steps:
+        start, stance = feet[s.foot], feet[1 - s.foot]
+        ahead = (stance.x - start.x) * math.cos(start.yaw) + (stance.y - start.y) * math.sin(start.yaw)
+        pivots.append(edge_contacts and ahead >= FOOT_LENGTH)
+        feet[s.foot] = s.pose
+    return pivots
 
 
 def swing_between(cfg: GaitConfig, start: FootPose, target: FootPose) -> SwingTrajectory:
@@ -297,8 +314,8 @@ class WalkingReference:
         self.step_offset = np.zeros(2)
         """The (forward, left) offset of the upcoming steps from ``nominal_plan``, m (:meth:`replan`)."""
         self._set_stance_vrp()
-        self._pivots = [bool(cfg.edge_contacts) and k >= 1 for k in range(n)]
-        """Step k lifts off by pivoting on its front edge (edge contacts: every step but the first)."""
+        self._pivots = _pivoting_steps(plan, bool(cfg.edge_contacts))
+        """Step k lifts off by pivoting on its front edge (:func:`_pivoting_steps`)."""
         self._swings: list[SwingTrajectory] = [None] * n  # type: ignore[list-item]
         self._lift_poses: list[FootPose] = [None] * n  # type: ignore[list-item]
         """Step k's flat stance pose before it lifts off (its swing starts there, or from its pivot)."""
