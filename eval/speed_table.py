@@ -6,7 +6,8 @@
 A gait family is a timing (``TIMINGS`` and the terrain's own: single / double support), a CoM height
 (``COM_HEIGHTS``, the plan's and the controller's) and the feet (flat-footed, or with the paper's edge
 contacts). In each family the step length climbs a ladder (``LADDER``: fractions of the legs' reach,
-:func:`toro_gym.sim.step_reach`, to the centimetre) up to the first fall, then bisects ``BISECT`` times
+:func:`toro_gym.sim.step_reach`, to the centimetre; with edge contacts only the rungs at least a sole
+long, the steps that pivot) up to the first fall, then bisects ``BISECT`` times
 between the longest walk and the shortest fall (to the centimetre). Each run is
 ``eval.rollout`` of the terrain's experiment (its step height and swing shape) with that gait, the
 default base estimator, ``--seed`` (terrain and sensor noise), for ``STEPS`` steps (on the mattress at
@@ -29,7 +30,7 @@ import sys
 from pathlib import Path
 
 from eval._io import emit_json, map_episodes, single_threaded_blas
-from toro_gym.constants import GRAVITY, TOTAL_MASS
+from toro_gym.constants import FOOT_LENGTH, GRAVITY, TOTAL_MASS
 from toro_gym.scenarios import GAITS, default_config
 from toro_gym.terrain import TERRAINS
 
@@ -55,8 +56,10 @@ def family_commands(terrain: str, t_ss: float, t_ds: float, com_height: float, e
 
     gait = GaitConfig(t_ss=t_ss, t_ds=t_ds, com_height=com_height, edge_contacts=edge)
     reach = step_reach(gait)
-    return [gait_run(terrain, math.floor(frac * reach * 100) / 100, t_ss, t_ds, com_height, edge, seed)
-            for frac in LADDER]
+    lengths = [math.floor(frac * reach * 100) / 100 for frac in LADDER]
+    if edge:  # a step shorter than the sole does not pivot: that rung is the flat-footed family's
+        lengths = [x for x in lengths if x >= FOOT_LENGTH] or [round(FOOT_LENGTH, 2)]
+    return [gait_run(terrain, x, t_ss, t_ds, com_height, edge, seed) for x in lengths]
 
 
 def gait_run(terrain: str, length: float, t_ss: float, t_ds: float, com_height: float, edge: bool,

@@ -176,6 +176,7 @@ def test_speed_table_rows_run_the_command_they_print():
     """Each ladder run's command, parsed by eval.rollout, is the configuration the row ran; the ladder
     climbs to the legs' reach; a mattress run has the steps to cross the mattress."""
     from eval import speed_table
+    from toro_gym.constants import FOOT_LENGTH
     from toro_gym.planning.footsteps import GaitConfig
     from toro_gym.sim import step_reach
 
@@ -184,6 +185,8 @@ def test_speed_table_rows_run_the_command_they_print():
         reach = step_reach(GaitConfig(t_ss=0.5, t_ds=0.15, com_height=0.9, edge_contacts=edge))
         assert [r["step_length"] for r in runs] == sorted(r["step_length"] for r in runs)
         assert reach - 0.01 < runs[-1]["step_length"] <= reach
+        if edge:  # only the steps that pivot
+            assert min(r["step_length"] for r in runs) >= FOOT_LENGTH
         for run in runs:
             argv = run["command"].split()[3:]
             args = rollout.build_parser().parse_args(argv)
@@ -207,7 +210,7 @@ def test_speed_table_family_climbs_to_the_first_fall_then_bisects(monkeypatch):
         return {**run, "fell": run["step_length"] > limit}
 
     monkeypatch.setattr(speed_table, "run_gait", fake)
-    runs = speed_table.family_commands("flat", 0.7, 0.3, 0.96, True, 0)  # reach 0.417: 0.12 ... 0.41
+    runs = speed_table.family_commands("flat", 0.7, 0.3, 0.96, True, 0)  # reach 0.417: 0.29, 0.35, 0.41
     rows = speed_table.run_family(runs)
     lengths = [r["step_length"] for r in rows]
     ladder = [r["step_length"] for r in runs]

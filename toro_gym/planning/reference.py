@@ -186,7 +186,7 @@ def _pivoting_steps(plan: FootstepPlan, edge_contacts: bool) -> list[bool]:
     for s in plan.steps:
         start, stance = feet[s.foot], feet[1 - s.foot]
         ahead = (stance.x - start.x) * math.cos(start.yaw) + (stance.y - start.y) * math.sin(start.yaw)
-        pivots.append(edge_contacts and ahead >= FOOT_LENGTH)
+        pivots.append(edge_contacts and ahead >= FOOT_LENGTH - 1e-9)  # a step of exactly a sole length does
         feet[s.foot] = s.pose
     return pivots
 
