@@ -52,6 +52,8 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, float]]] = {
     "fastest_grass": ("grass", dict(step_length=0.44, t_ss=0.7, t_ds=0.3, com_height=0.9, edge_contacts=True,
                                     n_steps=20)),
     "fastest_gravel": ("gravel", dict(step_length=0.28, t_ss=0.35, t_ds=0.1, edge_contacts=True, n_steps=20)),
+    "fastest_mattress": ("mattress", dict(step_length=0.24, t_ss=1.2, t_ds=0.8, edge_contacts=True,
+                                          n_steps=20)),
 }
 """Named experiments beyond the terrains' defaults: ``name -> (terrain, GaitConfig overrides)``
 (``eval.rollout --scenario NAME``). ``edge_flat``: the paper's edge-contact walk (Section V, Fig. 5a: 55 cm
