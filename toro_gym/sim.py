@@ -351,7 +351,7 @@ class ClosedLoop:
         )
         self.reference = WalkingReference.from_gait(gait, left, right, self.dyn.x_c)
         self.sample = self.reference.sample(0.0)
-        self._edges = self.cfg.base_estimator == "iekf" and gait.edge_contacts
+        self._edges = self.cfg.base_estimator == "iekf" and self.reference.has_pivots
         self.plan_com_ref = self.sample.com_pva
         self.mpc = MPCTracking(self.cfg.mpc) if self.cfg.mpc is not None else None
         self.x_momentum = np.zeros(9)
@@ -592,8 +592,10 @@ class ClosedLoop:
         multiples of the MPC interval, so every lift-off transition starts on a solve tick); the
         relocation then waits one tick, the foot still bearing 99 % of its stance wrench."""
         s, prev = self.sample, self._prev_weight
-        weight, edge = s.contact_weight, s.edge
-        w = (min(weight[0], 1.0 - edge[0, 0]), min(weight[1], 1.0 - edge[1, 0]))
+        w = s.contact_weight
+        if self.reference.has_pivots:
+            edge = s.edge
+            w = (min(w[0], 1.0 - edge[0, 0]), min(w[1], 1.0 - edge[1, 0]))
         if not (prev[0] >= 1.0 > w[0] or prev[1] >= 1.0 > w[1]):  # none starts (all ticks but ~1 a step)
             prev[:] = w
             return False

@@ -225,6 +225,7 @@ class ReferenceSample:
         "contact",
         "contact_weight",
         "edge",
+        "_edged",
         "step_index",
         "phase",
         "phase_index",
@@ -259,6 +260,7 @@ class ReferenceSample:
         rear bound from the sole's back (0) to its front edge (1: a line contact); ``[:, 1]`` the pivot
         weight, 0 -> 1 as the moment about the front edge passes to the swing impedance. Zero without
         edge contacts."""
+        self._edged = False  # filled by a reference with pivots: zeroed before a sample of one without
         self.step_index = 0
         """0 before the first lift-off; k from the lift-off of step k (1-based) to that of step k + 1."""
         self.phase = 0.0
@@ -274,6 +276,7 @@ class ReferenceSample:
         s.contact[:] = self.contact
         s.contact_weight[:] = self.contact_weight
         s.edge[:] = self.edge
+        s._edged = self._edged
         s.step_index, s.phase, s.phase_index, s.t = self.step_index, self.phase, self.phase_index, self.t
         return s
 
@@ -316,6 +319,8 @@ class WalkingReference:
         self._set_stance_vrp()
         self._pivots = _pivoting_steps(plan, bool(cfg.edge_contacts))
         """Step k lifts off by pivoting on its front edge (:func:`_pivoting_steps`)."""
+        self.has_pivots = any(self._pivots)
+        """Some step lifts off by pivoting on its front edge (edge contacts act on this plan)."""
         self._swings: list[SwingTrajectory] = [None] * n  # type: ignore[list-item]
         self._lift_poses: list[FootPose] = [None] * n  # type: ignore[list-item]
         """Step k's flat stance pose before it lifts off (its swing starts there, or from its pivot)."""
@@ -904,15 +909,17 @@ class WalkingReference:
         # feet
         feet = out._feet
         t_a = sched.t_a_eff
+        edged = self.has_pivots
+        if edged or out._edged:
+            out.edge.fill(0.0)
+            out._edged = edged
         for foot in (LEFT, RIGHT):
             fstarts, entries = self._feet_tl[foot]
             e = entries[bisect_right(fstarts, tc) - 1]
-            edge = out.edge[foot]
-            edge[0] = edge[1] = 0.0
             if isinstance(e, _Stance):
                 _stance_into(e.block, tc, e.t_touchdown, e.t_liftoff, t_a, feet, out.contact,
                              out.contact_weight, foot)
-                if tc >= e.t_shift:
+                if edged and tc >= e.t_shift:
                     self._edge_into(e, tc, t_a, out, foot)
             else:
                 tmp, planar = self._swing_coords(e, tc)
