@@ -25,13 +25,18 @@ terrain, ``fastest`` (the fastest row that walked).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from eval._io import emit_json, map_episodes, single_threaded_blas
 from toro_gym.constants import FOOT_LENGTH, GRAVITY, TOTAL_MASS
-from toro_gym.scenarios import GAITS, default_config
+from toro_gym.planning.footsteps import GaitConfig
+from toro_gym.scenarios import GAITS, default_config, plan_seconds
+from toro_gym.sim import run_closed_loop, step_reach
 from toro_gym.terrain import TERRAINS
 
 TIMINGS = ((1.1, 0.4), (0.7, 0.3), (0.5, 0.15), (0.4, 0.1), (0.35, 0.1))
@@ -51,9 +56,6 @@ MATTRESS_END = 3.3
 def family_commands(terrain: str, t_ss: float, t_ds: float, com_height: float, edge: bool,
                     seed: int) -> list[dict]:
     """The ladder's runs of one family: each a dict of the gait and its ``eval.rollout`` command."""
-    from toro_gym.planning.footsteps import GaitConfig
-    from toro_gym.sim import step_reach
-
     gait = GaitConfig(t_ss=t_ss, t_ds=t_ds, com_height=com_height, edge_contacts=edge)
     reach = step_reach(gait)
     lengths = [math.floor(frac * reach * 100) / 100 for frac in LADDER]
@@ -65,11 +67,8 @@ def family_commands(terrain: str, t_ss: float, t_ds: float, com_height: float, e
 def gait_run(terrain: str, length: float, t_ss: float, t_ds: float, com_height: float, edge: bool,
              seed: int) -> dict:
     """One run: the gait and its ``eval.rollout`` command."""
-    from toro_gym.planning.footsteps import GaitConfig
-
-    gait = GaitConfig(t_ss=t_ss, t_ds=t_ds, com_height=com_height, edge_contacts=edge)
     steps = STEPS if terrain != "mattress" else max(STEPS, math.ceil(MATTRESS_END / length) + 1)
-    seconds = round(gait.t_init + steps * (t_ss + t_ds) - t_ds + gait.t_final, 3)
+    seconds = round(plan_seconds(GaitConfig(n_steps=steps, t_ss=t_ss, t_ds=t_ds)), 3)
     cmd = (f"python -m eval.rollout --terrain {terrain} --step-length {length:g} --t-ss {t_ss:g} "
            f"--t-ds {t_ds:g} --com-height {com_height:g}{' --edge-contacts' if edge else ''} "
            f"--steps {steps} --seconds {seconds:g} --seed {seed}")
@@ -79,8 +78,6 @@ def gait_run(terrain: str, length: float, t_ss: float, t_ds: float, com_height: 
 
 def run_config(run: dict, base_estimator: str = "iekf"):
     """The :class:`~toro_gym.sim.SimConfig` of ``run`` (a :func:`family_commands` entry): its command's."""
-    import dataclasses
-
     cfg = default_config(run["terrain"], run["seconds"], step_length=run["step_length"], t_ss=run["t_ss"],
                          t_ds=run["t_ds"], com_height=run["com_height"], edge_contacts=run["edge_contacts"],
                          n_steps=run["steps"])
@@ -89,15 +86,10 @@ def run_config(run: dict, base_estimator: str = "iekf"):
 
 def run_gait(run: dict, base_estimator: str = "iekf") -> dict:
     """One row: the rollout of ``run`` (a :func:`family_commands` entry) and its figures."""
-    import numpy as np
-
-    from toro_gym.sim import run_closed_loop
-
     cfg = run_config(run, base_estimator)
-    m, rec, loop = run_closed_loop(cfg, run["seconds"], run["seed"])
+    m, rec, _ = run_closed_loop(cfg, run["seconds"], run["seed"])
     t, x = rec.view("t"), rec.view("com_true")[:, 0]
-    g = cfg.gait
-    t0, t1 = g.t_init, g.t_init + g.n_steps * (g.t_ss + g.t_ds) - g.t_ds
+    t0, t1 = cfg.gait.t_init, plan_seconds(cfg.gait) - cfg.gait.t_final  # first lift-off, last touchdown
     walk = None
     if not m["fell"]:
         i0, i1 = np.searchsorted(t, [t0, t1])

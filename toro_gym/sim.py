@@ -56,6 +56,7 @@ from toro_gym.estimation.momentum_kf import MomentumKF, MomentumKFConfig
 from toro_gym.metrics import Recorder, cos_tilt, rollout_metrics
 from toro_gym.planning.footsteps import FootPose, GaitConfig
 from toro_gym.planning.reference import WalkingReference
+from toro_gym.planning.swing import matrix_rpy
 from toro_gym.robot import StateBridge, load_mujoco_spec, load_pinocchio_model
 from toro_gym.sensors import SensorConfig, SensorModel
 from toro_gym.sensors import _apply as _apply_sensor_models
@@ -605,9 +606,7 @@ class ClosedLoop:
             if self._prev_weight[i] >= 1.0 and w[i] < 1.0 and self.sample.contact[i]:
                 if solve_tick:
                     continue  # the weight stays "1" for the next tick's test
-                R = self.dyn.R_feet[i]
-                rpy = (math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))), yaw_of(R))
-                pose = FootPose.from_arrays(self.dyn.p_feet[i], rpy=rpy)
+                pose = FootPose.from_arrays(self.dyn.p_feet[i], rpy=matrix_rpy(self.dyn.R_feet[i]))
                 moved |= self.reference.relocate_stance_foot(self.t, i, pose)
             self._prev_weight[i] = w[i]
         return moved

@@ -343,9 +343,9 @@ class ContactQP:
         for i in range(2):
             f_z = share
             if edge is not None and edge[i, 0] > 0.0:
-                c_y, half, _, band = self._edge_par
+                half = self._edge_par[1]
                 f_z = min(share, self._edge_share_cap)
-                x_c = max(0.0, -c_y + edge[i, 0] * (half - band + c_y))  # the CoP's rear bound, or the centre
+                x_c = max(0.0, self._C[10 * i + 6, 6 * i + 2])  # the CoP's rear bound x_min, or the centre
                 beta = 1.0 - alpha[i]
                 m = (u[i, 1, 1] + half * u[i, 0, 2]) / beta if beta > 0.0 else 0.0  # m_imp
                 m = min(max(edge[i, 1] * m, -self._edge_par[2]), self._edge_par[2])

@@ -44,7 +44,7 @@ import math
 import numpy as np
 
 from toro_gym.constants import FOOT_LENGTH
-from toro_gym.planning.swing import REST_TO_REST, rpy_matrix, world_rates
+from toro_gym.planning.swing import REST_TO_REST, matrix_rpy, rpy_matrix, world_rates
 
 PEAK_RATE = 1.875
 """The unit rest-to-rest quintic's slope at its midpoint, r'(1/2): the pivot's pitch rate at lift-off is
@@ -80,9 +80,7 @@ def pivot_state(pos, rpy, theta: float, dtheta: float, ddtheta: float) -> tuple[
     v = np.cross(w, d)
     acc = np.cross(dw, d) + np.cross(w, v)
     R = np.column_stack([x_axis, a, np.cross(x_axis, a)])
-    rpy_new = np.array([math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0]))),
-                        math.atan2(R[1, 0], R[0, 0])])
-    return edge + d, v, acc, rpy_new, w, dw
+    return edge + d, v, acc, np.array(matrix_rpy(R)), w, dw
 
 
 def rpy_rates(rpy, w, dw) -> tuple[np.ndarray, np.ndarray]:

@@ -179,6 +179,13 @@ def world_rates(
     return w, dw
 
 
+def matrix_rpy(R) -> tuple[float, float, float]:
+    """``(roll, pitch, yaw)`` of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (the inverse of :func:`rpy_matrix`;
+    pitch in [-pi/2, pi/2])."""
+    return (math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))),
+            math.atan2(R[1, 0], R[0, 0]))
+
+
 def rpy_matrix(rpy) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = (float(v) for v in rpy)
