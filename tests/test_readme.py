@@ -87,7 +87,7 @@ def _assert_same_order(expected: list, got: list, what: str) -> None:
 def test_action_table_lists_every_action_in_order():
     rows = table_under("### Action")
     names = _column(rows, "name", "### Action")
-    _assert_same_order(list(action_names(True, True, True, True)), names, "action table (### Action)")
+    _assert_same_order(list(action_names(True, True, True, True, True)), names, "action table (### Action)")
 
 
 def test_observation_table_lists_every_block_with_its_size_in_order():

@@ -148,6 +148,7 @@ def test_the_documented_command_line_parses():
     (["--vec-env", "ray"], "vec_env"), (["--log-std-init", "5"], "log_std_init"),
     (["--init-action", "1", "1"], "init_action"), (["--sde-sample-freq", "-2"], "sde_sample_freq"),
     (["--sde-sample-freq", "0"], "sde_sample_freq"),
+    (["--algo", "a2c"], "algo"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
     (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}',
@@ -268,6 +269,77 @@ def test_zeroed_action_head_gives_exactly_the_zero_residual():
     mean, _ = model.predict(obs, deterministic=True)
     assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-7)
     venv.close()
+
+
+@pytest.mark.parametrize("algo", ["sac", "tqc"])
+def test_an_off_policy_actor_starts_at_the_init_action_with_ppos_noise(algo):
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(algo=algo, env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, buffer_size=1000)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.algorithm(algo)("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0,
+                                **ppo.algo_kwargs(cfg))
+    assert model.learning_starts == 0 and model.buffer_size == 1000  # no uniform random warm-up
+    obs = np.random.default_rng(0).normal(0.0, 3.0, (256, venv.observation_space.shape[0])).astype(np.float32)
+    start = (0.5, 0.9, 0.0, 0.0, -0.25, 0.0, 0.0, -0.5, 0.25)
+    ppo.zero_action_head(model, start, cfg.log_std_init)
+    mean, _ = model.predict(obs, deterministic=True)  # tanh(artanh(a0)) for every observation
+    assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-6)
+    ppo.zero_action_head(model, (), cfg.log_std_init)
+    noisy = np.array([model.predict(obs[:1])[0][0] for _ in range(2000)])
+    # the squashed Gaussian about 0 with sd exp(log_std_init) = 0.17: tanh barely bends it there
+    assert np.allclose(noisy.std(axis=0), math.exp(cfg.log_std_init), rtol=0.1)
+    assert np.abs(noisy.mean(axis=0)).max() < 0.02
+    venv.close()
+
+
+@pytest.mark.parametrize("algo", ["sac", "tqc"])
+def test_the_critic_burn_in_trains_the_critics_alone(algo):
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(algo=algo, env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, buffer_size=1000,
+                          n_steps=32, batch_size=32, critic_burn_in=256)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.trainer(cfg)("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, verbose=0,
+                             **ppo.algo_kwargs(cfg))
+    assert type(model).__name__ == ppo.algorithm(algo).__name__
+    ppo.zero_action_head(model, (), cfg.log_std_init)
+
+    def params(module: torch.nn.Module) -> torch.Tensor:
+        return torch.cat([p.detach().flatten().clone() for p in module.parameters()])
+
+    actor0, critic0, ent0 = params(model.actor), params(model.critic), float(model.log_ent_coef)
+    model.learn(224)  # 7 updates (after 32, 64, ..., 224 steps), all inside the burn-in
+    assert torch.equal(params(model.actor), actor0) and float(model.log_ent_coef) == ent0
+    assert not torch.equal(params(model.critic), critic0)
+    model.learn(64, reset_num_timesteps=False)  # past it: the actor learns too
+    assert not torch.equal(params(model.actor), actor0)
+    venv.close()
+
+
+def test_an_off_policy_run_saves_its_replay_buffer_and_resumes_with_it(tmp_path):
+    out = tmp_path / "sac"
+    run_train(*TINY, "--algo", "sac", "--n-steps", "64", "--batch-size", "64", "--total-timesteps", "512",
+              "--buffer-size", "4096", "--checkpoint-freq", "256", "--eval-freq", "0", "--out", str(out),
+              "--verbose", "0")
+    ckpt = out / "checkpoints"
+    assert ppo.latest_checkpoint(ckpt, "sac")[2] == 512 and ppo.latest_checkpoint(ckpt) is None
+    assert ppo.replay_buffer_path(ckpt, "sac").exists()
+    policy = ppo.TrainedPolicy.load(out / "model.zip")  # the loader takes the algorithm from config.json
+    assert type(policy.model).__name__ == "SAC" and policy.model.num_timesteps == 512
+    with pytest.raises(ppo.RunError, match="--resume"):  # a run of any algorithm is not overwritten
+        ppo.train(ppo.config_from_args([*TINY, "--out", str(out)]))
+    with pytest.raises(ppo.RunError, match="algo"):
+        ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--algo", "ppo"]))
+    run_train("--out", str(out), "--resume", "--total-timesteps", "768", "--vec-env", "dummy",
+              "--verbose", "0")
+    resumed = ppo.TrainedPolicy.load(out / "model.zip")
+    assert resumed.model.num_timesteps == 768
+    resumed.model.load_replay_buffer(ppo.replay_buffer_path(ckpt, "sac"))
+    assert resumed.model.replay_buffer.size() == 768 // 2  # 2 envs: the buffer went on from the 512 saved
+    tb = tb_scalars(out / "tb" / "SAC_1")
+    assert "walk/residual_abs_mean" in tb and "train/ent_coef" in tb
 
 
 def test_gsde_explores_about_the_zeroed_head_with_noise_held_between_draws():

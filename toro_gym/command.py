@@ -36,6 +36,8 @@ MAX_PHASE_TIME = 10.0
 """Largest single- or double-support time a command may set, s."""
 MAX_STEP_OFFSET = 0.5
 """Largest foothold offset a command may set per axis, m."""
+MAX_COM_OFFSET = 0.1
+"""Largest CoM height offset a command may set either way, m."""
 
 
 @dataclass(frozen=True)
@@ -80,10 +82,10 @@ class StepPlan(NamedTuple):
 class Command:
     """What the outside sets on the closed loop, applied by ``ClosedLoop.command`` (all at once).
 
-    Timing and footholds are rounded (1 ms, 1 mm) and replan the walking reference only when the
-    rounded values change (``WalkingReference.replan``: every phase that starts after now; the
-    footholds of the steps that have not landed). The MPC weights apply from its next solve; the
-    posture references at the next tick.
+    Timing, footholds and the CoM height offset are rounded (1 ms, 1 mm, 1 mm) and replan the walking
+    reference only when the rounded values change (``WalkingReference.replan``: every phase that starts
+    after now; the footholds of the steps that have not landed; the DCM tail from now). The MPC weights
+    apply from its next solve; the posture references at the next tick.
     """
 
     t_ss: float | None = None
@@ -93,6 +95,10 @@ class Command:
     step_offset: tuple[float, float] = (0.0, 0.0)
     """(forward, left) offset of the footholds of the steps that have not landed, in each step's
     heading frame, from the nominal plan, m."""
+    com_offset: float = 0.0
+    """Offset of the plan's CoM height (the VRP's ``Delta z`` above the feet) from the gait's, m, in
+    force from now on: the DCM tail is re-solved from the current state, so the CoM reference moves to
+    the new height C^2 (``WalkingReference.replan(com_offset=...)``); |value| <= ``MAX_COM_OFFSET``."""
     retime_swing: bool = False
     """``t_ss`` also re-times the swing in the air (``WalkingReference.replan(retime_current=True)``)."""
     t_ss_current: float | None = None
@@ -119,6 +125,7 @@ class Command:
             raise ValueError(f"{o}.step_offset = {self.step_offset!r}: must be (forward, left), 2 numbers")
         for i, value in enumerate(self.step_offset):
             check_range(o, f"step_offset[{i}]", value, -MAX_STEP_OFFSET, MAX_STEP_OFFSET, "m")
+        check_range(o, "com_offset", self.com_offset, -MAX_COM_OFFSET, MAX_COM_OFFSET, "m")
         if len(self.mpc_weights) != len(WEIGHT_GROUPS):
             raise ValueError(f"{o}.mpc_weights = {self.mpc_weights!r}: must have one multiplier per weight "
                              f"group {WEIGHT_GROUPS}")

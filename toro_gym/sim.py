@@ -365,6 +365,7 @@ class ClosedLoop:
         self._n_cmd = np.rint(np.array([gait.t_ss, gait.t_ds]) / CONTROL_DT).astype(int)
         self._t_nominal = (gait.t_ss, gait.t_ds)
         self._offset_cmd = np.zeros(2)
+        self._com_cmd = 0.0
         self._current_cmd: tuple[int, int] | None = None
         self._posture_col = {self.joint_names[j]: i for i, j in enumerate(self.pose_idx)}
         self.pelvis_z0 = float(d.xpos[self.pelvis_id][2])
@@ -378,24 +379,28 @@ class ClosedLoop:
     # ------------------------------------------------------------------ the boundary
     def command(self, cmd: Command) -> None:
         """Apply ``cmd``: the only way the outside changes the planner, the MPC weights and the
-        posture references. Timing and footholds are rounded to 1 ms and 1 mm, and the reference
-        is replanned only when the rounded values change; a ``landing`` cuts the swing in the air when it
-        changes to one that is not None; an unknown posture joint raises ``ValueError`` listing the
-        valid ones."""
+        posture references. Timing, footholds and the CoM height offset are rounded to 1 ms, 1 mm and
+        1 mm, and the reference is replanned only when the rounded values change; a ``landing`` cuts the
+        swing in the air when it changes to one that is not None; an unknown posture joint raises
+        ``ValueError`` listing the valid ones."""
         t_ss = self._t_nominal[0] if cmd.t_ss is None else cmd.t_ss
         t_ds = self._t_nominal[1] if cmd.t_ds is None else cmd.t_ds
         n_cmd = np.rint(np.array([t_ss, t_ds]) / CONTROL_DT).astype(int)
         offset = np.round(np.asarray(cmd.step_offset, dtype=float), 3)
+        com = round(float(cmd.com_offset), 3)
         # the step in progress: (its phase, the rounded time), so that a held value reaches each new step
         current = None if cmd.t_ss_current is None else (self.sample.phase_index,
                                                          max(1, round(cmd.t_ss_current / CONTROL_DT)))
         changed = current is not None and current != self._current_cmd
-        if changed or not (np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)):
+        same = np.array_equal(n_cmd, self._n_cmd) and np.array_equal(offset, self._offset_cmd)
+        if changed or not same or com != self._com_cmd:
             self.reference.replan(self.t, n_cmd[0] * CONTROL_DT, n_cmd[1] * CONTROL_DT, offset,
                                   retime_current=cmd.retime_swing,
-                                  t_ss_current=None if current is None else current[1] * CONTROL_DT)
+                                  t_ss_current=None if current is None else current[1] * CONTROL_DT,
+                                  com_offset=com)
             self._n_cmd = n_cmd
             self._offset_cmd = offset
+            self._com_cmd = com
             self._current_cmd = current
         landing = cmd.landing
         if landing is not None and landing != self.last_command.landing:

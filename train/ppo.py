@@ -1,20 +1,24 @@
 """PPO (Stable-Baselines3) on the residual walking envs: the policy learns residuals on the step timing
-and the MPC weights on top of the model-based controller (a zero action is the baseline).
+and the MPC weights on top of the model-based controller (a zero action is the baseline). ``--algo sac``
+or ``--algo tqc`` (sb3_contrib) trains the same network from the same start off-policy instead, for a
+comparison at the same sample count.
 
     python -m train.ppo --env-id toro_gym/WalkMixed-v0 --total-timesteps 1000000 --out runs/mixed
     python -m train.ppo --out runs/mixed --resume        # continue: model, VecNormalize, step count
 
 ``--out`` receives: ``config.json`` (the resolved :class:`TrainConfig`), ``model.zip`` +
 ``vecnormalize.pkl`` (at the end, on Ctrl-C / SIGTERM and on a crash), ``checkpoints/ppo_<N>_steps.zip``
-+ ``checkpoints/ppo_vecnormalize_<N>_steps.pkl``, ``best/best_model.zip`` + ``best/vecnormalize.pkl``
-(best evaluation so far), ``eval/evaluations.npz`` and TensorBoard logs in ``tb/``. Models and
-statistics are written atomically (a temporary file in the same folder, then ``os.replace``). The
-layout, the CLI and the logged scalars are documented in docs/training.md.
++ ``checkpoints/ppo_vecnormalize_<N>_steps.pkl`` (``sac_``, ``tqc_`` with those algorithms, which also
+keep ``<algo>_replay_buffer.pkl`` of the latest checkpoint), ``best/best_model.zip`` +
+``best/vecnormalize.pkl`` (best evaluation so far), ``eval/evaluations.npz`` and TensorBoard logs in
+``tb/``. Models and statistics are written atomically (a temporary file in the same folder, then
+``os.replace``). The layout, the CLI and the logged scalars are documented in docs/training.md.
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import json
 import math
@@ -34,9 +38,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 import tyro
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import TensorBoardOutputFormat
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor, VecNormalize
 from tyro.constructors import PrimitiveConstructorSpec
@@ -48,7 +54,10 @@ from toro_gym.envs.vector import EnvFactory, available_cores
 from toro_gym.envs.walk import OPTIONAL_ACTIONS, REWARD_TERMS, action_names
 
 ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+ALGOS = ("ppo", "sac", "tqc")
+"""``--algo``: PPO (the design's), SAC, TQC (sb3_contrib's truncated quantile critics)."""
 CHECKPOINT_PREFIX = "ppo"
+"""The checkpoint prefix of a PPO run; an off-policy run's is its algorithm's name."""
 MODEL_FILE = "model.zip"
 STATS_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
@@ -57,7 +66,8 @@ EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C / SIGTERM (the checkpoint is saved first), as a shell reports SIGINT."""
 POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_x", "step_range_y",
                      "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range",
-                     "upper_body", "upper_body_range", "land_timing", "land_range")
+                     "upper_body", "upper_body_range", "land_timing", "land_range", "com_height_offset",
+                     "com_height_range")
 """Env arguments that define what an action and an observation mean: an evaluation must reuse the
 training run's values (the reward weights, terrain and challenge it may change)."""
 
@@ -89,6 +99,9 @@ _OPTIONAL_FLOAT = PrimitiveConstructorSpec(
 class TrainConfig:
     """Everything a training run depends on; saved as ``config.json`` beside the model."""
 
+    algo: str = "ppo"
+    """'ppo' (on-policy, the design's), 'sac' or 'tqc' (off-policy, a replay buffer; the same networks,
+    initial action and exploration noise; the PPO-only fields below are then unused)."""
     env_id: str = "toro_gym/WalkMixed-v0"
     """Registered Gymnasium id (any; the toro_gym ids are registered by ``import toro_gym``)."""
     env_kwargs: Annotated[dict[str, Any], _JSON_OBJECT] = field(default_factory=dict)
@@ -111,27 +124,44 @@ class TrainConfig:
     learning_rate: float = 3e-4
     """Adam learning rate (constant)."""
     n_steps: int = 1024
-    """Env steps per env and rollout (a rollout is n_steps * n_envs transitions)."""
+    """Env steps per env and rollout (a rollout is n_steps * n_envs transitions); off-policy: env steps
+    per env between two updates (the train frequency)."""
     batch_size: int = 256
-    """Minibatch size of the PPO update."""
+    """Minibatch size of the PPO update (off-policy: of each gradient step)."""
     n_epochs: int = 10
-    """Passes over each rollout."""
+    """PPO: passes over each rollout."""
     gamma: float = 0.99
     """Discount factor per env step (0.02 s: a horizon of about 2 s)."""
     gae_lambda: float = 0.95
-    """GAE lambda."""
+    """PPO: GAE lambda."""
     clip_range: float = 0.2
     """PPO ratio clipping."""
     ent_coef: float = 0.0
-    """Entropy bonus coefficient."""
+    """PPO: entropy bonus coefficient (off-policy: the entropy temperature is learned, 'auto', from 0.1,
+    toward SB3's target entropy -dim(action))."""
     vf_coef: float = 0.5
-    """Value-loss coefficient."""
+    """PPO: value-loss coefficient."""
     max_grad_norm: float = 0.5
-    """Gradient-norm clipping."""
+    """PPO: gradient-norm clipping."""
     target_kl: Annotated[float | None, _OPTIONAL_FLOAT] = 0.03
-    """Stop a rollout's update epochs early once the approximate KL exceeds 1.5 x this; 'none' = never."""
+    """PPO: stop a rollout's update epochs early once the approximate KL exceeds 1.5 x this; 'none' =
+    never."""
+    buffer_size: int = 1_000_000
+    """Off-policy: replay buffer capacity in transitions (the checkpoints' buffer file holds all of it:
+    about 0.5 kB per transition with the walking envs' observation)."""
+    gradient_steps: int = -1
+    """Off-policy: gradient steps after each n_steps; -1 = one per transition collected. The first
+    n_steps are collected with the initial policy (SB3's ``learning_starts`` is 0: no uniform random
+    warm-up, so an off-policy run starts from init_action as a PPO run does)."""
+    tau: float = 0.005
+    """Off-policy: Polyak coefficient of the target critics."""
+    critic_burn_in: int = 20_000
+    """Off-policy: env steps during which only the critics learn (the actor and the entropy temperature
+    are put back after every gradient step), so that they first learn the initial policy's values
+    instead of the actor chasing an untrained critic (residual policy learning's burn-in)."""
     net_arch: tuple[int, ...] = (64, 64)
-    """Hidden layer widths of the policy and of the value network (separate networks)."""
+    """Hidden layer widths of the policy and of the value network (separate networks; off-policy: of the
+    actor and of each critic)."""
     activation: str = "tanh"
     """Hidden activation: 'tanh' or 'relu'."""
     log_std_init: float = -1.75
@@ -181,6 +211,7 @@ class TrainConfig:
                 raise ValueError(f"{o}.{f.name} = {v!r}: must be an integer")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"{o}.env_kwargs = {self.env_kwargs!r}: must be a JSON object (dict)")
+        check_choice(o, "algo", self.algo, ALGOS)
         check_range(o, "total_timesteps", self.total_timesteps, 1, 10**12)
         check_range(o, "n_envs", self.n_envs, 0, 1024)
         check_choice(o, "vec_env", self.vec_env, ("subproc", "dummy"))
@@ -196,6 +227,10 @@ class TrainConfig:
         check_range(o, "ent_coef", self.ent_coef, 0.0, 1.0)
         check_range(o, "vf_coef", self.vf_coef, 0.0, 10.0)
         check_range(o, "max_grad_norm", self.max_grad_norm, 0.0, 1e3, lo_open=True)
+        check_range(o, "buffer_size", self.buffer_size, 1, 10**9)
+        check_range(o, "gradient_steps", self.gradient_steps, -1, 10**6)
+        check_range(o, "tau", self.tau, 0.0, 1.0, lo_open=True)
+        check_range(o, "critic_burn_in", self.critic_burn_in, 0, 10**12)
         if self.target_kl is not None:
             check_range(o, "target_kl", self.target_kl, 0.0, 10.0, lo_open=True)
         if not self.net_arch:
@@ -273,7 +308,7 @@ def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     return tyro.cli(TrainConfig, args=argv, prog=prog, description=__doc__.split("\n\n")[0], default=base)
 
 
-FROZEN_ON_RESUME = ("env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "use_sde",
+FROZEN_ON_RESUME = ("algo", "env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "use_sde",
                     "init_action", "norm_obs", "norm_reward", "clip_obs")
 """Fields a resumed run cannot change (the network and the meaning of its inputs and outputs)."""
 
@@ -349,7 +384,7 @@ def deferred_interrupts() -> Iterator[None]:
                 os.kill(os.getpid(), pending[0])
 
 
-def save_policy(model: PPO, model_path: Path, stats_path: Path | None) -> None:
+def save_policy(model: BaseAlgorithm, model_path: Path, stats_path: Path | None) -> None:
     """Save the model and its VecNormalize statistics atomically, statistics first (so that a model file
     always has its statistics)."""
     with deferred_interrupts():
@@ -364,13 +399,18 @@ def checkpoint_paths(folder: Path, steps: int, prefix: str = CHECKPOINT_PREFIX) 
     return folder / f"{prefix}_{steps}_steps.zip", folder / f"{prefix}_vecnormalize_{steps}_steps.pkl"
 
 
-def latest_checkpoint(folder: Path) -> tuple[Path, Path, int] | None:
+def replay_buffer_path(folder: Path, prefix: str) -> Path:
+    """The replay buffer an off-policy run keeps beside its latest checkpoint."""
+    return folder / f"{prefix}_replay_buffer.pkl"
+
+
+def latest_checkpoint(folder: Path, prefix: str = CHECKPOINT_PREFIX) -> tuple[Path, Path, int] | None:
     """(model, statistics, steps) of the checkpoint with the largest step count whose two files exist."""
     found = []
-    for path in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
-        m = re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip", path.name)
+    for path in folder.glob(f"{prefix}_*_steps.zip"):
+        m = re.fullmatch(rf"{prefix}_(\d+)_steps\.zip", path.name)
         if m:
-            model, stats = checkpoint_paths(folder, int(m.group(1)))
+            model, stats = checkpoint_paths(folder, int(m.group(1)), prefix)
             if stats.exists():
                 found.append((int(m.group(1)), model, stats))
     if not found:
@@ -411,12 +451,74 @@ def policy_env_kwargs(model_path: Path) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- policy
+def algorithm(algo: str) -> type[BaseAlgorithm]:
+    """The SB3 class of ``algo`` (:data:`ALGOS`)."""
+    check_choice("TrainConfig", "algo", algo, ALGOS)
+    if algo == "tqc":
+        from sb3_contrib import TQC
+
+        return TQC
+    return PPO if algo == "ppo" else SAC
+
+
+def with_critic_burn_in(cls: type[OffPolicyAlgorithm], steps: int) -> type[OffPolicyAlgorithm]:
+    """``cls`` (SAC, TQC) whose updates before ``steps`` env steps change only the critics: the actor,
+    its optimizer and the entropy temperature are restored after each gradient step, so the critics'
+    targets keep the initial policy's actions. The model saves and loads as ``cls``."""
+
+    class CriticBurnIn(cls):  # type: ignore[valid-type, misc]
+        def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+            if self.num_timesteps >= steps:
+                super().train(gradient_steps, batch_size)
+                return
+            held = [self.actor, self.actor.optimizer]
+            if self.ent_coef_optimizer is not None:
+                held.append(self.ent_coef_optimizer)
+            for _ in range(gradient_steps):
+                saved = [copy.deepcopy(h.state_dict()) for h in held]
+                log_ent = None if self.log_ent_coef is None else self.log_ent_coef.detach().clone()
+                super().train(1, batch_size)
+                for h, state in zip(held, saved):
+                    h.load_state_dict(state)
+                if log_ent is not None:
+                    with torch.no_grad():
+                        self.log_ent_coef.copy_(log_ent)
+
+    CriticBurnIn.__name__ = CriticBurnIn.__qualname__ = cls.__name__
+    return CriticBurnIn
+
+
+def trainer(cfg: TrainConfig) -> type[BaseAlgorithm]:
+    """The class that trains ``cfg``: :func:`algorithm`, with :func:`with_critic_burn_in` off-policy."""
+    cls = algorithm(cfg.algo)
+    return cls if cfg.algo == "ppo" else with_critic_burn_in(cls, cfg.critic_burn_in)
+
+
+def checkpoint_prefix(algo: str) -> str:
+    """The checkpoints' file prefix of an ``algo`` run (``ppo``: :data:`CHECKPOINT_PREFIX`)."""
+    return algo
+
+
 def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
-    """SB3 ``policy_kwargs``: separate policy and value MLPs; orthogonal init (the action layer with
-    gain 0.01, zeroed on top by :func:`zero_action_head` when asked)."""
+    """SB3 ``policy_kwargs``: separate policy and value MLPs (off-policy: actor and critics), the
+    initial log standard deviation; PPO: orthogonal init (the action layer with gain 0.01, zeroed on
+    top by :func:`zero_action_head` when asked)."""
     arch = list(cfg.net_arch)
+    if cfg.algo != "ppo":
+        return dict(net_arch=dict(pi=arch, qf=list(arch)), activation_fn=ACTIVATIONS[cfg.activation],
+                    log_std_init=cfg.log_std_init)
     return dict(net_arch=dict(pi=arch, vf=list(arch)), activation_fn=ACTIVATIONS[cfg.activation],
                 log_std_init=cfg.log_std_init, ortho_init=True)
+
+
+def algo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The hyperparameters of the config's algorithm (also applied to a resumed model)."""
+    if cfg.algo == "ppo":
+        return ppo_kwargs(cfg)
+    return dict(learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
+                learning_starts=0, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
+                train_freq=(cfg.n_steps, "step"), gradient_steps=cfg.gradient_steps, ent_coef="auto_0.1",
+                use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq)
 
 
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
@@ -426,25 +528,35 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {n: getattr(cfg, n) for n in names}
 
 
-def zero_action_head(model: PPO, init_action: tuple[float, ...] = ()) -> None:
+def zero_action_head(model: BaseAlgorithm, init_action: tuple[float, ...] = (),
+                     log_std_init: float | None = None) -> None:
     """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
     the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
-    the gradient w.r.t. the layer is not zero."""
+    the gradient w.r.t. the layer is not zero. An off-policy actor squashes its Gaussian by tanh: its
+    mean layer's bias is ``artanh(init_action)``, and its log-std layer is zeroed too, with the bias
+    ``log_std_init``, so that it starts with PPO's exploration noise."""
     n = model.action_space.shape[0]
     if init_action and len(init_action) != n:
         raise ValueError(f"TrainConfig.init_action has {len(init_action)} values: the env's action has {n}")
+    a0 = torch.as_tensor(init_action or [0.0] * n, dtype=torch.float32)
     with torch.no_grad():
+        if isinstance(model, OffPolicyAlgorithm):
+            actor = model.actor
+            actor.mu.weight.zero_()
+            actor.mu.bias.copy_(torch.atanh(a0.clamp(-0.999, 0.999)))
+            if log_std_init is not None and isinstance(actor.log_std, torch.nn.Linear):
+                actor.log_std.weight.zero_()
+                actor.log_std.bias.fill_(log_std_init)
+            return
         model.policy.action_net.weight.zero_()
-        bias = model.policy.action_net.bias
-        bias.zero_()
-        if init_action:
-            bias.copy_(torch.as_tensor(init_action, dtype=bias.dtype))
+        model.policy.action_net.bias.copy_(a0)
 
 
 class TrainedPolicy:
     """A saved model with its VecNormalize statistics (eval mode) and training config, for rollouts."""
 
-    def __init__(self, model: PPO, obs_norm: VecNormalize | None, config: TrainConfig | None, path: Path):
+    def __init__(self, model: BaseAlgorithm, obs_norm: VecNormalize | None, config: TrainConfig | None,
+                 path: Path):
         self.model, self.obs_norm, self.config, self.path = model, obs_norm, config, Path(path)
         if obs_norm is not None:
             obs_norm.training = False
@@ -464,7 +576,9 @@ class TrainedPolicy:
             )
         with open(stats, "rb") as f:
             obs_norm = pickle.load(f)
-        return cls(PPO.load(path, device=device), obs_norm, find_config(path), path)
+        config = find_config(path)
+        cls_algo = algorithm(config.algo if config is not None else "ppo")
+        return cls(cls_algo.load(path, device=device), obs_norm, config, path)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic action (the Gaussian's mean, clipped to the action space) for one observation."""
@@ -616,6 +730,10 @@ class AtomicCheckpointCallback(CheckpointCallback):
     def save(self) -> Path:
         steps = self.model.num_timesteps
         model_path, stats_path = checkpoint_paths(Path(self.save_path), steps, self.name_prefix)
+        if isinstance(self.model, OffPolicyAlgorithm):  # before the model: a checkpoint has its buffer
+            with deferred_interrupts():
+                atomic_write(replay_buffer_path(Path(self.save_path), self.name_prefix),
+                             self.model.save_replay_buffer)
         save_policy(self.model, model_path, stats_path)
         if self.verbose >= 1:
             print(f"checkpoint: {model_path}", flush=True)
@@ -691,22 +809,27 @@ def _write_config(cfg: TrainConfig) -> None:
 def _resume_checkpoint(cfg: TrainConfig) -> tuple[Path, Path]:
     """The (model, statistics) to resume from; raises RunError when there is none or ``cfg`` changes a
     :data:`FROZEN_ON_RESUME` field of the run's config.json."""
-    found = latest_checkpoint(cfg.out / "checkpoints")
-    if found is None:
-        raise RunError(f"--resume: no checkpoint (model and statistics) in {cfg.out / 'checkpoints'}")
-    saved = find_config(found[0])
+    saved = find_config(cfg.out / "checkpoints" / MODEL_FILE)  # the run's config.json, one folder up
     if saved is not None:
         changed = [n for n in FROZEN_ON_RESUME if getattr(saved, n) != getattr(cfg, n)]
         if changed:
             raise RunError(f"--resume: {changed} differ from the run's config.json; they cannot change")
+    found = latest_checkpoint(cfg.out / "checkpoints", checkpoint_prefix(cfg.algo))
+    if found is None:
+        raise RunError(f"--resume: no {cfg.algo} checkpoint (model and statistics) in "
+                       f"{cfg.out / 'checkpoints'}")
     return found[0], found[1]
 
 
-def _load_for_resume(cfg: TrainConfig, model_path: Path, stats_path: Path, venv: VecEnv, tb: Path) -> PPO:
+def _load_for_resume(cfg: TrainConfig, model_path: Path, stats_path: Path, venv: VecEnv,
+                     tb: Path) -> BaseAlgorithm:
     vn = VecNormalize.load(str(stats_path), venv)
     vn.training = True
-    model = PPO.load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb), verbose=cfg.verbose,
-                     **ppo_kwargs(cfg))
+    model = trainer(cfg).load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb),
+                              verbose=cfg.verbose, **algo_kwargs(cfg))
+    buffer = replay_buffer_path(model_path.parent, checkpoint_prefix(cfg.algo))
+    if isinstance(model, OffPolicyAlgorithm) and buffer.exists():
+        model.load_replay_buffer(buffer)
     model.set_random_seed(cfg.seed + model.num_timesteps)
     print(f"resuming {model_path} at {model.num_timesteps} steps", flush=True)
     return model
@@ -718,7 +841,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     ckpt_dir = cfg.out / "checkpoints"
     if cfg.resume:
         resume_from = _resume_checkpoint(cfg)
-    elif latest_checkpoint(ckpt_dir) is not None:
+    elif any(latest_checkpoint(ckpt_dir, checkpoint_prefix(a)) is not None for a in ALGOS):
         raise RunError(f"{cfg.out} already holds a run: pass --resume to continue it, or another --out")
     torch.set_num_threads(cfg.torch_threads)
     n = cfg.n_envs or len(available_cores())
@@ -734,14 +857,14 @@ def train(cfg: TrainConfig) -> TrainResult:
             set_random_seed(cfg.seed)
             vn = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,
                               gamma=cfg.gamma)
-            model = PPO("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
-                        seed=cfg.seed, device=cfg.device, verbose=cfg.verbose, **ppo_kwargs(cfg))
+            model = trainer(cfg)("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
+                                 seed=cfg.seed, device=cfg.device, verbose=cfg.verbose, **algo_kwargs(cfg))
             if cfg.zero_init_action:
-                zero_action_head(model, cfg.init_action)
+                zero_action_head(model, cfg.init_action, cfg.log_std_init)
         _write_config(cfg)
         checkpoint = AtomicCheckpointCallback(
             max(cfg.checkpoint_freq // n, 1) if cfg.checkpoint_freq else 0, str(ckpt_dir),
-            name_prefix=CHECKPOINT_PREFIX, verbose=cfg.verbose,
+            name_prefix=checkpoint_prefix(cfg.algo), verbose=cfg.verbose,
         )
         callbacks: list[BaseCallback] = [WalkMetricsCallback(), checkpoint]
         task = venv.get_attr("push_task", [0])[0] if venv.has_attr("push_task") else None
@@ -767,8 +890,8 @@ def train(cfg: TrainConfig) -> TrainResult:
             print(f"training {cfg.env_id} with {n} envs from step {model.num_timesteps} to "
                   f"{cfg.total_timesteps}; output in {cfg.out}", flush=True)
             try:
-                model.learn(remaining, callback=callbacks, progress_bar=cfg.progress_bar,
-                            reset_num_timesteps=not cfg.resume, tb_log_name="PPO")
+                model.learn(remaining, callback=callbacks, progress_bar=cfg.progress_bar, log_interval=1,
+                            reset_num_timesteps=not cfg.resume, tb_log_name=cfg.algo.upper())
                 graceful = True
             except KeyboardInterrupt:
                 interrupted = True

@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 
 from toro_gym import WALK_EPISODE_SECONDS, WALK_POLICY_DT
 from toro_gym._validate import check_choice, check_range
-from toro_gym.command import Command, offset_posture
+from toro_gym.command import MAX_COM_OFFSET, Command, offset_posture
 from toro_gym.constants import CONTROL_DT, FOOT_WIDTH, GRAVITY, LEFT, RIGHT, TORQUE_JOINTS, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
 from toro_gym.envs import rewards
@@ -51,18 +51,18 @@ UPPER_BODY_ACTIONS: dict[str, str] = {
 """The ``upper_body`` action components and the posture joint whose reference each moves."""
 OPTIONAL_ACTIONS: dict[str, tuple[str, ...]] = {
     "arm_reflex": ("arm",), "dcm_stepping": ("step_gain",), "upper_body": tuple(UPPER_BODY_ACTIONS),
-    "land_timing": ("t_land",),
+    "land_timing": ("t_land",), "com_height_offset": ("com_dz",),
 }
 """The env flags that add action components, and their names, in the order they follow ``ACTION_NAMES``."""
 
 
 def action_names(arm_reflex: bool = False, dcm_stepping: bool = False, upper_body: bool = False,
-                 land_timing: bool = False) -> tuple[str, ...]:
+                 land_timing: bool = False, com_height_offset: bool = False) -> tuple[str, ...]:
     """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, ``step_gain``
     with ``dcm_stepping``, the ``UPPER_BODY_ACTIONS`` with ``upper_body``, ``t_land`` with
-    ``land_timing``."""
+    ``land_timing``, ``com_dz`` with ``com_height_offset``."""
     flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping, "upper_body": upper_body,
-             "land_timing": land_timing}
+             "land_timing": land_timing, "com_height_offset": com_height_offset}
     extra = (name for flag, names in OPTIONAL_ACTIONS.items() if flags[flag] for name in names)
     return (*ACTION_NAMES, *extra)
 
@@ -148,8 +148,10 @@ class WalkEnv(gym.Env):
     |       | arm_pitch_right, | the shoulders' posture references (pitch, then roll)          |      |
     |       | arm_roll_left,   |                                                                |      |
     |       | arm_roll_right   |                                                                |      |
-    | last  | t_land   | with ``land_timing=True`` only: single-support time of the step in    | s    |
+    | after | t_land   | with ``land_timing=True`` only: single-support time of the step in    | s    |
     |       |          | progress t_nom (1 + land_range a); a = 0: its touchdown is kept       |      |
+    | last  | com_dz   | with ``com_height_offset=True`` only: the plan's CoM height from now  | m    |
+    |       |          | on, com_height_range a above the gait's                              |      |
 
     ``arm`` (the rule ``toro_gym.rules.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -171,6 +173,12 @@ class WalkEnv(gym.Env):
     following step while ``a`` is held; the later phases keep ``t_ss``. At ``a = 0`` the step in
     progress keeps its touchdown (the unmodified controller). ``t_nom`` is the gait's single-support
     time, not the step's planned one.
+
+    ``com_dz`` (``com_height_offset``): the plan's CoM height (the VRP's ``Delta z`` above the feet)
+    ``com_height_range a`` m above the gait's, rounded to 1 mm (``Command.com_offset``): the DCM tail is
+    re-solved from the current state, so the CoM reference moves there C^2 within a few tenths of a
+    second. It acts on the stance knees' load: a CoM that sinks on soft ground bends them until they
+    saturate (docs/experiments.md). At ``a = 0`` the reference is never replanned for it.
 
     ``step_gain`` (the rule ``toro_gym.rules.dcm_stepping``, not in the paper; the foot-placement
     feedback of capture-point and DCM walking controllers): the foothold offset becomes
@@ -288,6 +296,8 @@ class WalkEnv(gym.Env):
     | w_fall          | 0.0     | [0, 1e3]                      | the fall penalty (a lump)                |
     | land_timing     | False   | bool                          | adds the action component ``t_land``     |
     | land_range      | 0.3     | [0, 0.9]                      | its relative range                       |
+    | com_height_offset | False | bool                          | adds the action component ``com_dz``     |
+    | com_height_range | 0.05   | [0, 0.1] m                    | its offset per unit action               |
 
     ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
     to ``max_pushes`` 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
@@ -345,6 +355,8 @@ class WalkEnv(gym.Env):
         w_fall: float = 0.0,
         land_timing: bool = False,
         land_range: float = 0.3,
+        com_height_offset: bool = False,
+        com_height_range: float = 0.05,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -367,6 +379,8 @@ class WalkEnv(gym.Env):
         check_range(o, "upper_body_range", upper_body_range, 0.0, 1.5, "rad")
         check_choice(o, "land_timing", land_timing, (False, True))
         check_range(o, "land_range", land_range, 0.0, 0.9)
+        check_choice(o, "com_height_offset", com_height_offset, (False, True))
+        check_range(o, "com_height_range", com_height_range, 0.0, MAX_COM_OFFSET, "m")
         check_choice(o, "timing_info", timing_info, (False, True))
         check_choice(o, "base_estimator", base_estimator, BASE_ESTIMATORS)
         if blas_threads is not None:
@@ -420,14 +434,16 @@ class WalkEnv(gym.Env):
         self.upper_body_range = float(upper_body_range)
         self.land_timing = land_timing
         self.land_range = float(land_range)
-        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing)
+        self.com_height_offset = com_height_offset
+        self.com_height_range = float(com_height_range)
+        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing, com_height_offset)
         names = self.action_names
         self._action_idx = {
             "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
             "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
             "step": np.array([names.index("step_x"), names.index("step_y")]),
             "upper_body": np.array([names.index(n) for n in UPPER_BODY_ACTIONS if n in names], dtype=int),
-            **{name: names.index(name) for name in ("arm", "step_gain", "t_land") if name in names},
+            **{name: names.index(name) for name in ("arm", "step_gain", "t_land", "com_dz") if name in names},
         }
         self._upper_joints = tuple(UPPER_BODY_ACTIONS.values())
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
@@ -561,9 +577,10 @@ class WalkEnv(gym.Env):
         step = self.step_range * a[i["step"]]
         land = float(a[i["t_land"]]) if self.land_timing else 0.0
         t_land = self._t_nominal[0] * (1.0 + self.land_range * land) if land != 0.0 else None
+        dz = self.com_height_range * float(a[i["com_dz"]]) if self.com_height_offset else 0.0
         cmd = Command(t_ss=float(t_ss), t_ds=float(t_ds), step_offset=(float(step[0]), float(step[1])),
                       retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()),
-                      t_ss_current=t_land)
+                      t_ss_current=t_land, com_offset=dz)
         if self.dcm_stepping:
             gain = self.dcm_step_range * float(a[i["step_gain"]])
             cmd = dcm_stepping(loop.state, cmd, gain, self.step_range)

@@ -316,6 +316,8 @@ class WalkingReference:
         """The footsteps as given; ``plan`` holds them with the step offsets of :meth:`replan`."""
         self.step_offset = np.zeros(2)
         """The (forward, left) offset of the upcoming steps from ``nominal_plan``, m (:meth:`replan`)."""
+        self.com_offset = 0.0
+        """The offset of ``vrp_height`` from ``GaitConfig.com_height`` in force, m (:meth:`replan`)."""
         self._set_stance_vrp()
         self._pivots = _pivoting_steps(plan, bool(cfg.edge_contacts))
         """Step k lifts off by pivoting on its front edge (:func:`_pivoting_steps`)."""
@@ -561,6 +563,7 @@ class WalkingReference:
         step_offset: Sequence[float] | None = None,
         retime_current: bool = False,
         t_ss_current: float | None = None,
+        com_offset: float | None = None,
     ) -> bool:
         """Set the single-/double-support time of every phase that starts after ``t_now``, and the
         offset of every step that has not landed.
@@ -576,8 +579,11 @@ class WalkingReference:
         ``step_offset`` = (forward, left), m, in each step's heading frame (its yaw), from the
         nominal footstep (``nominal_plan``): the footholds, the stances on them, their swings and
         the VRP over them move; a swing in the air is retargeted if its horizontal motion has
-        ``RETARGET_MIN`` left (else it keeps its foothold, as a landed step does). ``None`` keeps
-        that time or offset. The reference stays C^2 at ``t_now`` (module docstring). Returns
+        ``RETARGET_MIN`` left (else it keeps its foothold, as a landed step does). ``com_offset`` (m)
+        sets ``vrp_height`` to ``GaitConfig.com_height + com_offset`` for every VRP knot: the DCM tail
+        re-solved from ``t_now`` carries the CoM to the new height (the vertical analogue of an offset,
+        through the same re-anchoring; ``b`` stays the gait's). ``None`` keeps that time or offset.
+        The reference stays C^2 at ``t_now`` (module docstring). Returns
         whether anything changed (a replan during the final double support, or with unchanged
         values, is a no-op). Invalid values raise ``ValueError`` naming the field.
         """
@@ -594,6 +600,9 @@ class WalkingReference:
             raise ValueError(f"WalkingReference.replan.t_now = {t_now!r}: must be finite")
         if t_ss_current is not None:
             check_range("WalkingReference.replan", "t_ss_current", t_ss_current, 0.0, 10.0, "s", lo_open=True)
+        dz = self.com_offset if com_offset is None else float(com_offset)
+        check_range("WalkingReference.replan", "com_offset", dz, -0.5 * cfg.com_height, 0.5 * cfg.com_height,
+                    "m")
         try:
             offset = self.step_offset if step_offset is None else np.asarray(step_offset, dtype=float)
         except (TypeError, ValueError):
@@ -621,8 +630,14 @@ class WalkingReference:
                     if abs(td_new - td) > 1e-9 and self._retime(k, t_now, lo, td, td_new):
                         ss[k] = td_new - lo
         moved = not np.array_equal(offset, self.step_offset)
-        if ss == self._ss and ds == self._ds and not moved:
+        lifted = dz != self.com_offset
+        if ss == self._ss and ds == self._ds and not moved and not lifted:
             return False
+        if lifted:
+            self.com_offset = dz
+            self.vrp_height = float(cfg.com_height) + dz
+            if not moved:
+                self._set_stance_vrp()
         if moved:
             self._offset_steps(t_now, offset)
         self._ss, self._ds = ss, ds
