@@ -495,6 +495,26 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     assert curve["walk/fall_rate"][1].tolist() == pytest.approx([v for _, v in tb["walk/fall_rate"]])
     png = learning_curve.plot(curve, tmp_path / "curve.png", "tiny run")
     assert png.stat().st_size > 10_000
+    # several runs: the comparison figure and its binned rates (the same run twice: the same rates)
+    code = learning_curve.main(["--run", str(out), str(out), "--png", str(tmp_path / "runs.png"),
+                                "--bin", "1024", "--json", str(tmp_path / "runs.json")])
+    rows = list(json.loads((tmp_path / "runs.json").read_text()).values())
+    assert code == 0 and (tmp_path / "runs.png").stat().st_size > 10_000 and len(rows) == 1
+    assert rows[0]["bin_end_steps"] == [1024, 2048, 3072]
+    assert rows[0]["fall_rate"] == pytest.approx([v for _, v in tb["walk/fall_rate"]])
+
+
+def test_the_binned_fall_rate_weights_each_rollout_by_its_episodes():
+    from eval.learning_curve import binned_fall_rate
+
+    steps = np.array([1000, 2000, 3000, 4000, 5000])
+    scalars = {"walk/fall_rate": (steps[:4], np.array([0.5, 1.0, 0.0, 0.25])),
+               "walk/episodes": (steps[:4], np.array([2.0, 1.0, 3.0, 4.0])),
+               "walk/residual_abs_mean": (steps, np.zeros(5))}
+    ends, rate, episodes = binned_fall_rate(scalars, 2000)
+    assert ends.tolist() == [2000, 4000]
+    assert rate.tolist() == pytest.approx([(0.5 * 2 + 1.0) / 3, (0.0 + 0.25 * 4) / 7])
+    assert episodes.tolist() == [3.0, 7.0]
 
 
 def test_sigint_during_training_leaves_a_loadable_checkpoint(tmp_path):
