@@ -280,6 +280,8 @@ def test_an_off_policy_actor_starts_at_the_init_action_with_ppos_noise(algo):
     model = ppo.algorithm(algo)("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0,
                                 **ppo.algo_kwargs(cfg))
     assert model.learning_starts == 0 and model.buffer_size == 1000  # no uniform random warm-up
+    # the temperature holds the initial Gaussian's entropy: 0.5 ln(2 pi e sigma^2) per component
+    assert ppo.algo_kwargs(cfg, 14)["target_entropy"] == pytest.approx(14 * (-1.75 + 1.4189385), abs=1e-6)
     obs = np.random.default_rng(0).normal(0.0, 3.0, (256, venv.observation_space.shape[0])).astype(np.float32)
     start = (0.5, 0.9, 0.0, 0.0, -0.25, 0.0, 0.0, -0.5, 0.25)
     ppo.zero_action_head(model, start, cfg.log_std_init)

@@ -137,8 +137,8 @@ class TrainConfig:
     clip_range: float = 0.2
     """PPO ratio clipping."""
     ent_coef: float = 0.0
-    """PPO: entropy bonus coefficient (off-policy: the entropy temperature is learned, 'auto', from 0.1,
-    toward SB3's target entropy -dim(action))."""
+    """PPO: entropy bonus coefficient (off-policy: the entropy temperature is learned, from 0.01, to
+    hold the initial policy's entropy: train.ppo.target_entropy)."""
     vf_coef: float = 0.5
     """PPO: value-loss coefficient."""
     max_grad_norm: float = 0.5
@@ -511,13 +511,29 @@ def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
                 log_std_init=cfg.log_std_init, ortho_init=True)
 
 
-def algo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
-    """The hyperparameters of the config's algorithm (also applied to a resumed model)."""
+INITIAL_ENT_COEF = 0.01
+"""Off-policy: the entropy temperature's initial value (then learned)."""
+
+
+def target_entropy(cfg: TrainConfig, n_actions: int) -> float:
+    """Off-policy: the entropy the temperature holds, that of the initial policy's Gaussian,
+    ``n_actions (log_std_init + ln(2 pi e) / 2)`` (before the tanh, which barely bends it near 0). SB3's
+    default, ``-n_actions``, is far below it at a residual's small noise (-14 against -2.5 for 14
+    actions at 0.2), so the temperature would shrink only slowly while its bonus drove the noise up
+    (measured: the noise went from 0.2 to 0.74 within 10 k steps of the critic burn-in's end)."""
+    return n_actions * (cfg.log_std_init + 0.5 * math.log(2.0 * math.pi * math.e))
+
+
+def algo_kwargs(cfg: TrainConfig, n_actions: int | None = None) -> dict[str, Any]:
+    """The hyperparameters of the config's algorithm (also applied to a resumed model); off-policy,
+    ``n_actions`` (the env's action size) sets :func:`target_entropy` (None: SB3's default)."""
     if cfg.algo == "ppo":
         return ppo_kwargs(cfg)
     return dict(learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
                 learning_starts=0, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-                train_freq=(cfg.n_steps, "step"), gradient_steps=cfg.gradient_steps, ent_coef="auto_0.1",
+                train_freq=(cfg.n_steps, "step"), gradient_steps=cfg.gradient_steps,
+                ent_coef=f"auto_{INITIAL_ENT_COEF}",
+                target_entropy="auto" if n_actions is None else target_entropy(cfg, n_actions),
                 use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq)
 
 
@@ -826,7 +842,7 @@ def _load_for_resume(cfg: TrainConfig, model_path: Path, stats_path: Path, venv:
     vn = VecNormalize.load(str(stats_path), venv)
     vn.training = True
     model = trainer(cfg).load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb),
-                              verbose=cfg.verbose, **algo_kwargs(cfg))
+                              verbose=cfg.verbose, **algo_kwargs(cfg, venv.action_space.shape[0]))
     buffer = replay_buffer_path(model_path.parent, checkpoint_prefix(cfg.algo))
     if isinstance(model, OffPolicyAlgorithm) and buffer.exists():
         model.load_replay_buffer(buffer)
@@ -858,7 +874,8 @@ def train(cfg: TrainConfig) -> TrainResult:
             vn = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=cfg.clip_obs,
                               gamma=cfg.gamma)
             model = trainer(cfg)("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
-                                 seed=cfg.seed, device=cfg.device, verbose=cfg.verbose, **algo_kwargs(cfg))
+                                 seed=cfg.seed, device=cfg.device, verbose=cfg.verbose,
+                                 **algo_kwargs(cfg, venv.action_space.shape[0]))
             if cfg.zero_init_action:
                 zero_action_head(model, cfg.init_action, cfg.log_std_init)
         _write_config(cfg)
