@@ -520,7 +520,7 @@ def target_entropy(cfg: TrainConfig, n_actions: int) -> float:
     ``n_actions (log_std_init + ln(2 pi e) / 2)`` (before the tanh, which barely bends it near 0). SB3's
     default, ``-n_actions``, is far below it at a residual's small noise (-14 against -2.5 for 14
     actions at 0.2), so the temperature would shrink only slowly while its bonus drove the noise up
-    (measured: the noise went from 0.2 to 0.74 within 10 k steps of the critic burn-in's end)."""
+    (docs/experiments.md, *From zero on the estimator*)."""
     return n_actions * (cfg.log_std_init + 0.5 * math.log(2.0 * math.pi * math.e))
 
 
