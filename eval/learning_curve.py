@@ -74,14 +74,30 @@ def _label(run: Path) -> str:
     return f"{run.name} ({algo})"
 
 
-def plot_runs(runs: list[Path], png: Path, bin_steps: int, title: str) -> dict[str, dict[str, list[float]]]:
-    """The comparison figure of several runs; returns each run's binned fall rate."""
+def _subplots(rows: int, height: float):
+    """A figure of ``rows`` panels over one env-steps axis (the Agg backend: no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    return plt.subplots(rows, 1, figsize=(8, height), sharex=True)
+
+
+def _save(fig, png: Path, title: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def plot_runs(runs: list[Path], png: Path, bin_steps: int, title: str) -> dict[str, dict[str, list[float]]]:
+    """The comparison figure of several runs; returns each run's binned fall rate."""
+    fig, axes = _subplots(2, 7)
     table = {}
     for run in runs:
         scalars = read_scalars(run)
@@ -95,21 +111,12 @@ def plot_runs(runs: list[Path], png: Path, bin_steps: int, title: str) -> dict[s
     axes[0].legend(loc="upper left", fontsize=8)
     axes[1].set_ylabel("mean |action|")
     axes[1].set_xlabel("env steps")
-    fig.suptitle(title)
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    _save(fig, png, title)
     return table
 
 
 def plot(scalars: dict[str, tuple[np.ndarray, np.ndarray]], png: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    fig, axes = _subplots(3, 9)
     ax = axes[0]
     for tag, label, style in (("rollout/ep_rew_mean", "training episodes (last 100)", "-"),
                               ("eval/mean_reward", "evaluation episodes", "o-")):
@@ -140,12 +147,7 @@ def plot(scalars: dict[str, tuple[np.ndarray, np.ndarray]], png: Path, title: st
     ax.set_ylabel("mean |action|")
     ax.set_xlabel("env steps")
     ax.legend(loc="upper left", ncol=4, fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+    return _save(fig, png, title)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -57,7 +57,7 @@ ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": 
 ALGOS = ("ppo", "sac", "tqc")
 """``--algo``: PPO (the design's), SAC, TQC (sb3_contrib's truncated quantile critics)."""
 CHECKPOINT_PREFIX = "ppo"
-"""The checkpoint prefix of a PPO run; an off-policy run's is its algorithm's name."""
+"""The checkpoint prefix of a PPO run: a run's checkpoints are named after its ``algo``."""
 MODEL_FILE = "model.zip"
 STATS_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
@@ -494,11 +494,6 @@ def trainer(cfg: TrainConfig) -> type[BaseAlgorithm]:
     return cls if cfg.algo == "ppo" else with_critic_burn_in(cls, cfg.critic_burn_in)
 
 
-def checkpoint_prefix(algo: str) -> str:
-    """The checkpoints' file prefix of an ``algo`` run (``ppo``: :data:`CHECKPOINT_PREFIX`)."""
-    return algo
-
-
 def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     """SB3 ``policy_kwargs``: separate policy and value MLPs (off-policy: actor and critics), the
     initial log standard deviation; PPO: orthogonal init (the action layer with gain 0.01, zeroed on
@@ -830,7 +825,7 @@ def _resume_checkpoint(cfg: TrainConfig) -> tuple[Path, Path]:
         changed = [n for n in FROZEN_ON_RESUME if getattr(saved, n) != getattr(cfg, n)]
         if changed:
             raise RunError(f"--resume: {changed} differ from the run's config.json; they cannot change")
-    found = latest_checkpoint(cfg.out / "checkpoints", checkpoint_prefix(cfg.algo))
+    found = latest_checkpoint(cfg.out / "checkpoints", cfg.algo)
     if found is None:
         raise RunError(f"--resume: no {cfg.algo} checkpoint (model and statistics) in "
                        f"{cfg.out / 'checkpoints'}")
@@ -843,7 +838,7 @@ def _load_for_resume(cfg: TrainConfig, model_path: Path, stats_path: Path, venv:
     vn.training = True
     model = trainer(cfg).load(model_path, env=vn, device=cfg.device, tensorboard_log=str(tb),
                               verbose=cfg.verbose, **algo_kwargs(cfg, venv.action_space.shape[0]))
-    buffer = replay_buffer_path(model_path.parent, checkpoint_prefix(cfg.algo))
+    buffer = replay_buffer_path(model_path.parent, cfg.algo)
     if isinstance(model, OffPolicyAlgorithm) and buffer.exists():
         model.load_replay_buffer(buffer)
     model.set_random_seed(cfg.seed + model.num_timesteps)
@@ -857,7 +852,7 @@ def train(cfg: TrainConfig) -> TrainResult:
     ckpt_dir = cfg.out / "checkpoints"
     if cfg.resume:
         resume_from = _resume_checkpoint(cfg)
-    elif any(latest_checkpoint(ckpt_dir, checkpoint_prefix(a)) is not None for a in ALGOS):
+    elif any(latest_checkpoint(ckpt_dir, a) is not None for a in ALGOS):
         raise RunError(f"{cfg.out} already holds a run: pass --resume to continue it, or another --out")
     torch.set_num_threads(cfg.torch_threads)
     n = cfg.n_envs or len(available_cores())
@@ -881,7 +876,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         _write_config(cfg)
         checkpoint = AtomicCheckpointCallback(
             max(cfg.checkpoint_freq // n, 1) if cfg.checkpoint_freq else 0, str(ckpt_dir),
-            name_prefix=checkpoint_prefix(cfg.algo), verbose=cfg.verbose,
+            name_prefix=cfg.algo, verbose=cfg.verbose,
         )
         callbacks: list[BaseCallback] = [WalkMetricsCallback(), checkpoint]
         task = venv.get_attr("push_task", [0])[0] if venv.has_attr("push_task") else None

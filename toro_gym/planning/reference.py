@@ -310,8 +310,6 @@ class WalkingReference:
         steps = plan.steps
         n = len(steps)
         self._n = n
-        self.vrp_height = float(cfg.com_height)
-        """VRP height above the feet: ``Delta z`` of ``b = sqrt(Delta z / g)`` (``GaitConfig.com_height``)."""
         self.nominal_plan = plan
         """The footsteps as given; ``plan`` holds them with the step offsets of :meth:`replan`."""
         self.step_offset = np.zeros(2)
@@ -406,6 +404,12 @@ class WalkingReference:
         """``(times, values (K, 3))`` of the VRP the current footholds and timing give without the
         replans' transients (over the stance foot in single support, linear in double support)."""
         return self._nominal_knots()
+
+    @property
+    def vrp_height(self) -> float:
+        """VRP height above the feet: ``Delta z`` of ``b = sqrt(Delta z / g)`` (``GaitConfig.com_height``),
+        plus the ``com_offset`` of :meth:`replan`."""
+        return float(self.config.com_height) + self.com_offset
 
     def _set_stance_vrp(self) -> None:
         """VRP point of each single support (over its stance foot) and of the final stance."""
@@ -635,7 +639,6 @@ class WalkingReference:
             return False
         if lifted:
             self.com_offset = dz
-            self.vrp_height = float(cfg.com_height) + dz
             if not moved:
                 self._set_stance_vrp()
         if moved:
