@@ -161,6 +161,35 @@ def test_optional_action_adds_one_component_and_its_zero_is_the_baseline(flag, n
     assert np.abs(q - ref_q).max() > moved
 
 
+def test_knee_load_observation_is_mujocos_knee_torque_over_its_limit_and_changes_nothing_else():
+    """``knee_load_obs`` appends ``knee_load`` (left, right): the knee actuators' force in MuJoCo over
+    their force range, in [0, 1]; the episode (state, rewards, the other observations) is unchanged."""
+    base = make("toro_gym/WalkMixed-v0", **_OPTIONAL_KW)
+    env = make("toro_gym/WalkMixed-v0", knee_load_obs=True, **_OPTIONAL_KW)
+    u = env.unwrapped
+    assert env.observation_space.shape == (OBS_SIZE + 2,)
+    assert u.observation_names[-2:] == ("knee_load[0]", "knee_load[1]")
+    zero = np.zeros(len(ACTION_NAMES), np.float32)
+    ref_obs, ref_r, ref_q = _episode(base, zero, 4)
+    env.reset(seed=4)
+    m, d = u.loop.model, u.loop.data
+    knees = [(m.actuator(n).id, m.joint(n).id) for n in ("left_knee", "right_knee")]
+    obs, rewards, done, loads = [], [], False, []
+    while not done:
+        o, r, term, trunc, _ = env.step(zero)
+        obs.append(o)
+        rewards.append(r)
+        loads.append([abs(d.actuator_force[a]) / m.jnt_actfrcrange[j][1] for a, j in knees])
+        done = term or trunc
+    np.testing.assert_array_equal(d.qpos, ref_q)
+    assert rewards == ref_r
+    for x, y in zip(obs, ref_obs[1:], strict=True):
+        np.testing.assert_array_equal(x[:OBS_SIZE], y)
+    load = np.array([o[-2:] for o in obs])
+    np.testing.assert_allclose(load, np.array(loads), rtol=1e-5, atol=1e-6)
+    assert load.max() <= 1.0 + 1e-6 and load.max() > 0.2
+
+
 def test_both_optional_actions_act_by_name():
     """With both flags, ``arm`` is component 9 and ``step_gain`` 10 (``action_names``); each alone at 1
     gives the episode of the env with its flag only, state for state."""

@@ -75,6 +75,11 @@ OBS_FIELDS: tuple[tuple[str, int], ...] = (
 )
 """Observation blocks (name, size), in order; the meaning of each is in the WalkEnv docstring."""
 
+KNEE_LOAD_FIELD: tuple[str, int] = ("knee_load", 2)
+"""The observation block ``knee_load_obs=True`` appends after ``OBS_FIELDS``: the knees' commanded
+torque over their limit, (left, right)."""
+KNEE_JOINTS: tuple[str, str] = ("left_knee", "right_knee")
+
 OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
 """Every observation component is clipped to [-OBS_CLIP, OBS_CLIP] (and NaN replaced by 0)."""
@@ -204,7 +209,8 @@ class WalkEnv(gym.Env):
     action lands on a solve).
 
     ## Observation space
-    ``Box(-100, 100, (55,), float32)`` (one more per optional action: ``arm``, ``step_gain``), always
+    ``Box(-100, 100, (55,), float32)`` (one more per optional action component, in ``prev_action``; two
+    more with ``knee_load_obs``), always
     finite: proprioceptive and controller-internal quantities only, no terrain knowledge. Component
     names in ``observation_names``.
 
@@ -227,13 +233,17 @@ class WalkEnv(gym.Env):
     | 39    | weights        | 5    | log10(MPC weight multipliers) / weight_decades                 |
     | 44    | step_offset    | 2    | commanded foothold offset / (step_range_x, step_range_y)       |
     | 46    | prev_action    | 9    | the previous (clipped) action (one per action component)      |
+    | last  | knee_load      | 2    | with ``knee_load_obs=True`` only: abs(tau_knee) / its limit, the |
+    |       |                |      | whole-body controller's last command, (left, right), [0, 1]    |
 
     Feet blocks are (left, right); m = 76.4 kg, g = 9.81 m/s^2. Every entry comes from the sensors
     and the estimators, none from the simulator's state: ``gravity_torso``, CoM, DCM and momentum
     from the base estimate (``base_estimator``: the invariant EKF on the IMU, the encoders and the F/T
     contacts by default) and the encoders; ``angvel_torso`` is the torso IMU's gyro through its
     sensor model (noise and bias; plus ``base_noise_angvel`` under the ideal estimator); the wrench
-    is ``ClosedLoop.ft_wrench`` (ground reaction at the sole centre, rotated with the estimate).
+    is ``ClosedLoop.ft_wrench`` (ground reaction at the sole centre, rotated with the estimate);
+    ``knee_load`` is the controller's own output (a stance knee at 1 is saturated: on soft ground the
+    falls start there, docs/experiments.md).
 
     ## Rewards
     Rates per simulated second times the step's simulated time ``T``, so the return does not depend
@@ -298,6 +308,7 @@ class WalkEnv(gym.Env):
     | land_range      | 0.3     | [0, 0.9]                      | its relative range                       |
     | com_height_offset | False | bool                          | adds the action component ``com_dz``     |
     | com_height_range | 0.05   | [0, 0.1] m                    | its offset per unit action               |
+    | knee_load_obs   | False   | bool                          | adds the observation block ``knee_load`` |
 
     ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
     to ``max_pushes`` 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
@@ -357,6 +368,7 @@ class WalkEnv(gym.Env):
         land_range: float = 0.3,
         com_height_offset: bool = False,
         com_height_range: float = 0.05,
+        knee_load_obs: bool = False,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -381,6 +393,7 @@ class WalkEnv(gym.Env):
         check_range(o, "land_range", land_range, 0.0, 0.9)
         check_choice(o, "com_height_offset", com_height_offset, (False, True))
         check_range(o, "com_height_range", com_height_range, 0.0, MAX_COM_OFFSET, "m")
+        check_choice(o, "knee_load_obs", knee_load_obs, (False, True))
         check_choice(o, "timing_info", timing_info, (False, True))
         check_choice(o, "base_estimator", base_estimator, BASE_ESTIMATORS)
         if blas_threads is not None:
@@ -446,8 +459,9 @@ class WalkEnv(gym.Env):
             **{name: names.index(name) for name in ("arm", "step_gain", "t_land", "com_dz") if name in names},
         }
         self._upper_joints = tuple(UPPER_BODY_ACTIONS.values())
+        self.knee_load_obs = knee_load_obs
         fields = tuple((name, len(self.action_names) if name == "prev_action" else n)
-                       for name, n in OBS_FIELDS)
+                       for name, n in (*OBS_FIELDS, *((KNEE_LOAD_FIELD,) if knee_load_obs else ())))
         self.observation_names = tuple(
             name if n == 1 else f"{name}[{i}]" for name, n in fields for i in range(n)
         )
@@ -501,6 +515,8 @@ class WalkEnv(gym.Env):
         apply_model_mismatch(loop.model, loop.data, loop.pelvis_id, self.challenge, self.np_random)
         self._dof_idx = loop.motor_dof
         self._robot_body = loop.pelvis_id
+        self._knee_idx = np.array([loop.joint_names.index(n) for n in KNEE_JOINTS])
+        self._knee_limit = loop.tau_limit[self._knee_idx]
         self._walk_window = loop.state.walk_window
         self._mult = np.ones(len(WEIGHT_GROUPS))
         self._prev_action = np.zeros(len(self.action_names))
@@ -683,6 +699,8 @@ class WalkEnv(gym.Env):
         o[s["weights"]] = np.log10(self._mult) / self.weight_decades if self.weight_decades > 0 else 0.0
         np.divide(loop.commanded_offset, self.step_range, out=o[s["step_offset"]], where=self.step_range > 0)
         o[s["prev_action"]] = self._prev_action
+        if self.knee_load_obs:
+            o[s["knee_load"]] = np.abs(st.tau[self._knee_idx]) / self._knee_limit
         np.nan_to_num(o, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
         np.clip(o, -OBS_CLIP, OBS_CLIP, out=o)
         return o.astype(np.float32)
