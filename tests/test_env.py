@@ -22,8 +22,9 @@ import numpy as np
 import pytest
 
 import toro_gym
-from toro_gym.constants import CONTROL_DT, GRAVITY, TOTAL_MASS
+from toro_gym.constants import CONTROL_DT, GRAVITY, TORQUE_JOINTS, TOTAL_MASS
 from toro_gym.control.mpc import WEIGHT_GROUPS
+from toro_gym.envs import rewards
 from toro_gym.envs.walk import (
     ACTION_NAMES,
     CAMERA_DEFAULT,
@@ -387,6 +388,30 @@ def test_reward_terms_against_the_per_tick_log():
         assert reward == pytest.approx(sum(info[f"reward_{t}"] for t in REWARD_TERMS), abs=1e-12)
         if term or trunc:
             break
+
+
+def test_knee_load_term_by_hand_and_against_the_per_tick_log(monkeypatch):
+    """``rewards.knee_load`` on a hand case, then the env's term against the recorded knee torques
+    (the free load lowered to 0.3 so that flat walking pays; weight 2)."""
+    load = np.array([[0.5, 0.9], [1.0, 0.2], [0.7, 0.79]])
+    assert rewards.knee_load(load) == pytest.approx((0.1 + 0.2) / 0.2 * CONTROL_DT, rel=1e-12)
+    monkeypatch.setattr(rewards, "KNEE_LOAD_FREE", 0.3)
+    env = make(episode_seconds=2.0, record=True, w_knee_load=2.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    names = ("left_knee", "right_knee")
+    knees = [TORQUE_JOINTS.index(n) for n in names]
+    limit = np.array([u.loop.model.jnt_actfrcrange[u.loop.model.joint(n).id][1] for n in names])
+    paid = 0.0
+    for _ in range(60):
+        k0 = u.recorder.k
+        _, reward, term, trunc, info = env.step(np.zeros(len(ACTION_NAMES), np.float32))
+        excess = np.maximum(np.abs(u.recorder.tau[k0 : u.recorder.k][:, knees] / limit).max(axis=1) - 0.3, 0)
+        expected = -2.0 * excess.sum() / 0.7 * CONTROL_DT
+        assert info["reward_knee_load"] == pytest.approx(expected, rel=1e-9, abs=1e-15)
+        assert reward == pytest.approx(sum(info[f"reward_{t}"] for t in REWARD_TERMS), abs=1e-12)
+        paid += info["reward_knee_load"]
+    assert paid < 0.0
 
 
 # ---------------------------------------------------------------------------- episode end

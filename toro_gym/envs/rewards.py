@@ -19,6 +19,8 @@ JUMP_SCALE = 10.0
 """N m: a 10 N m torque step every tick costs ``w_torque_jump`` per second."""
 POWER_SCALE = TOTAL_MASS * GRAVITY * 1.0
 """W: m g times 1 m/s."""
+KNEE_LOAD_FREE = 0.8
+"""A knee's torque over its limit below which ``knee_load`` costs nothing."""
 
 
 def alive(seconds: float) -> float:
@@ -48,6 +50,14 @@ def torque_jump(tau: np.ndarray) -> tuple[float, float]:
 def energy(tau: np.ndarray, qdot: np.ndarray) -> float:
     """``sum_ticks sum_j |tau_j qdot_j| dt / POWER_SCALE`` (mechanical power) over (n, nj) arrays."""
     return float(np.abs(tau * qdot).sum()) * CONTROL_DT / POWER_SCALE
+
+
+def knee_load(load: np.ndarray) -> float:
+    """``sum_ticks max(0, max_knee load - KNEE_LOAD_FREE) / (1 - KNEE_LOAD_FREE) dt`` over the (n, 2)
+    knees' |tau| / limit per tick: a knee held at its limit costs 1 per second (on soft ground the falls
+    start with a stance knee saturated, docs/experiments.md)."""
+    excess = np.maximum(load.max(axis=1) - KNEE_LOAD_FREE, 0.0)
+    return float(excess.sum()) * CONTROL_DT / (1.0 - KNEE_LOAD_FREE)
 
 
 def fall(fell: bool) -> float:

@@ -84,7 +84,7 @@ OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
 """Every observation component is clipped to [-OBS_CLIP, OBS_CLIP] (and NaN replaced by 0)."""
 
-REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "energy", "fall")
+REWARD_TERMS: tuple[str, ...] = ("alive", "progress", "dcm", "torque_jump", "energy", "knee_load", "fall")
 """Named reward terms; ``info["reward_<name>"]`` holds each, and they sum to the reward."""
 
 _G_WRENCH_F = 1.0 / (TOTAL_MASS * GRAVITY)
@@ -256,6 +256,8 @@ class WalkEnv(gym.Env):
     - ``dcm = -w_dcm sum_ticks |xi_xy - xi_ref_xy| dt / 0.01 m``: 1 cm of DCM error costs ``w_dcm``/s;
     - ``torque_jump = -w_torque_jump sum_ticks max_j |tau_j(t) - tau_j(t - dt)| dt / 10 N m``;
     - ``energy = -w_energy sum_ticks sum_j |tau_j qdot_j| dt / (m g 1 m/s)``: mechanical power;
+    - ``knee_load = -w_knee_load sum_ticks max(0, max_knee |tau_knee| / limit - 0.8) / 0.2 dt``: a knee
+      held at its torque limit costs ``w_knee_load``/s (0 by default);
     - ``fall = -w_fall`` at the step that ends in a fall (``"fell"``), 0 otherwise (0 by default;
       ``WalkPush-v0``: 20).
 
@@ -289,6 +291,7 @@ class WalkEnv(gym.Env):
     | w_dcm           | 0.2     | [0, 1e3]                      |                                          |
     | w_torque_jump   | 0.5     | [0, 1e3]                      |                                          |
     | w_energy        | 1.0     | [0, 1e3]                      |                                          |
+    | w_knee_load     | 0.0     | [0, 1e3]                      |                                          |
     | record          | False   | bool                          | per-tick Recorder for rollout_metrics()  |
     | blas_threads    | 1       | None or 1..256                | OpenBLAS threads of this process         |
     | timing_info     | False   | bool                          | info["controller_us"] measured (else 0)  |
@@ -364,6 +367,7 @@ class WalkEnv(gym.Env):
         upper_body_range: float = 0.5,
         push_task: bool | dict | PushTaskConfig | None = False,
         w_fall: float = 0.0,
+        w_knee_load: float = 0.0,
         land_timing: bool = False,
         land_range: float = 0.3,
         com_height_offset: bool = False,
@@ -379,7 +383,8 @@ class WalkEnv(gym.Env):
             raise ValueError(f"{o}.policy_dt = {policy_dt!r}: must be a multiple of 0.001 in [0.001, 1] s")
         check_range(o, "weight_decades", weight_decades, 0.0, 3.0)
         for name, w in (("w_alive", w_alive), ("w_progress", w_progress), ("w_dcm", w_dcm),
-                        ("w_torque_jump", w_torque_jump), ("w_energy", w_energy), ("w_fall", w_fall)):
+                        ("w_torque_jump", w_torque_jump), ("w_energy", w_energy), ("w_fall", w_fall),
+                        ("w_knee_load", w_knee_load)):
             check_range(o, name, w, 0.0, 1e3)
         check_choice(o, "record", record, (False, True))
         check_choice(o, "retime_swing", retime_swing, (False, True))
@@ -432,7 +437,7 @@ class WalkEnv(gym.Env):
         self.step_range = np.array([step_range_x, step_range_y], dtype=float)
         self.retime_swing = retime_swing
         self.reward_weights = dict(alive=w_alive, progress=w_progress, dcm=w_dcm, torque_jump=w_torque_jump,
-                                   energy=w_energy, fall=w_fall)
+                                   energy=w_energy, knee_load=w_knee_load, fall=w_fall)
         self.record = record
         self.timing_info = timing_info
         self.render_mode = render_mode
@@ -516,6 +521,7 @@ class WalkEnv(gym.Env):
         self._dof_idx = loop.motor_dof
         self._robot_body = loop.pelvis_id
         self._knee_idx = np.array([loop.joint_names.index(n) for n in KNEE_JOINTS])
+        self._knee_cols = np.array([TORQUE_JOINTS.index(n) for n in KNEE_JOINTS])  # in self._tau
         self._knee_limit = loop.tau_limit[self._knee_idx]
         self._walk_window = loop.state.walk_window
         self._mult = np.ones(len(WEIGHT_GROUPS))
@@ -663,6 +669,8 @@ class WalkEnv(gym.Env):
             "dcm": -w["dcm"] * rewards.dcm(self._dcm_buf[:n, :2], self._dcm_ref[:n, :2]),
             "torque_jump": -w["torque_jump"] * jump,
             "energy": -w["energy"] * rewards.energy(self._tau[1 : n + 1], self._qd[:n]),
+            "knee_load": -w["knee_load"] * rewards.knee_load(
+                np.abs(self._tau[1 : n + 1, self._knee_cols]) / self._knee_limit),
             "fall": -w["fall"] * rewards.fall(reason == "fell"),
         }
         self._tau[0] = self._tau[n]
