@@ -79,6 +79,7 @@ KNEE_LOAD_FIELD: tuple[str, int] = ("knee_load", 2)
 """The observation block ``knee_load_obs=True`` appends after ``OBS_FIELDS``: the knees' commanded
 torque over their limit, (left, right)."""
 KNEE_JOINTS: tuple[str, str] = ("left_knee", "right_knee")
+"""The joints of ``knee_load`` (the observation block and the reward term), in its order."""
 
 OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
@@ -367,12 +368,12 @@ class WalkEnv(gym.Env):
         upper_body_range: float = 0.5,
         push_task: bool | dict | PushTaskConfig | None = False,
         w_fall: float = 0.0,
-        w_knee_load: float = 0.0,
         land_timing: bool = False,
         land_range: float = 0.3,
         com_height_offset: bool = False,
         com_height_range: float = 0.05,
         knee_load_obs: bool = False,
+        w_knee_load: float = 0.0,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
