@@ -13,8 +13,9 @@ so the plan's CoM rises by up to ``gain * lift`` m (``com_height_range = lift``)
 than ``LOAD_ON`` of its limit, and goes back down when it does not. ``gain`` 0 is the rules (or the
 baseline) exactly (the env's ``com_dz`` = 0 never replans). A hand rule for a measurement, not one of
 the product's rules. The JSON is ``{gain: {"falls", "episodes", "per_episode": [{seed, fell, t, sat,
-dz_mean_m, distance_m}]}}`` plus ``paired`` (each gain against the first: both fell / only the first /
-only this one, exact McNemar p); ``sat`` is the fraction of env steps with a knee at its limit.
+dz_mean_m, distance_m}]}}`` plus ``paired`` (each gain against the first, ``eval.compare.paired``: both
+fell / only the first / only this one, McNemar's exact p); ``sat`` is the fraction of env steps with a
+knee at its limit.
 """
 
 from __future__ import annotations
@@ -26,8 +27,7 @@ from typing import Any
 import numpy as np
 
 from eval._io import emit_json, map_episodes
-from eval.compare import RULES_ENV_KWARGS
-from studies.fall_factors import sign_test_p
+from eval.compare import kind_action, kind_env_kwargs, paired
 
 ENV_ID = "toro_gym/WalkMixed-v0"
 LOAD_ON = 0.7
@@ -46,17 +46,14 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
 
-    kw = dict(RULES_ENV_KWARGS) if task["rules"] else {}
+    kind = "rules" if task["rules"] else "baseline"
+    kw = kind_env_kwargs(kind, {})
     if task.get("seconds") is not None:
         kw["episode_seconds"] = task["seconds"]
     env = gym.make(ENV_ID, **kw, com_height_offset=True, com_height_range=task["lift"], knee_load_obs=True)
-    names = env.unwrapped.action_names
-    action = np.zeros(len(names), dtype=np.float32)
-    if task["rules"]:
-        action[names.index("arm")] = 1.0
-        action[names.index("step_gain")] = 1.0
-    i_dz = names.index("com_dz")
-    load = slice(len(env.unwrapped.observation_names) - 2, None)
+    action = kind_action(kind, env)
+    i_dz = env.unwrapped.action_names.index("com_dz")
+    load = [env.unwrapped.observation_names.index(f"knee_load[{i}]") for i in range(2)]
     obs, _ = env.reset(seed=task["seed"])
     done, saturated, steps, dz = False, 0, 0, []
     while not done:
@@ -85,15 +82,8 @@ def run(seeds: list[int], gains: list[float], lift: float = 0.1, rules: bool = T
     for i, g in enumerate(gains):
         eps = results[i * len(seeds):(i + 1) * len(seeds)]
         out[str(g)] = {"falls": sum(e["fell"] for e in eps), "episodes": len(eps), "per_episode": eps}
-    ref = [e["fell"] for e in out[str(gains[0])]["per_episode"]]
-    out["paired"] = {}
-    for g in gains[1:]:
-        fell = [e["fell"] for e in out[str(g)]["per_episode"]]
-        both = sum(a and b for a, b in zip(ref, fell))
-        only_ref = sum(a and not b for a, b in zip(ref, fell))
-        only = sum(b and not a for a, b in zip(ref, fell))
-        out["paired"][str(g)] = {"both_fell": both, "only_first_fell": only_ref, "only_this_fell": only,
-                                 "p_value": sign_test_p(only_ref, only)}
+    ref = out[str(gains[0])]["per_episode"]
+    out["paired"] = {str(g): paired(ref, out[str(g)]["per_episode"]) for g in gains[1:]}
     return out
 
 

@@ -80,6 +80,8 @@ KNEE_LOAD_FIELD: tuple[str, int] = ("knee_load", 2)
 torque over their limit, (left, right)."""
 KNEE_JOINTS: tuple[str, str] = ("left_knee", "right_knee")
 """The joints of ``knee_load`` (the observation block and the reward term), in its order."""
+_KNEE_COLS = np.array([TORQUE_JOINTS.index(n) for n in KNEE_JOINTS])
+"""Their columns in ``TORQUE_JOINTS`` order (the env's torque buffer, ``ClosedLoop.torque_idx``)."""
 
 OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
@@ -521,8 +523,7 @@ class WalkEnv(gym.Env):
         apply_model_mismatch(loop.model, loop.data, loop.pelvis_id, self.challenge, self.np_random)
         self._dof_idx = loop.motor_dof
         self._robot_body = loop.pelvis_id
-        self._knee_idx = np.array([loop.joint_names.index(n) for n in KNEE_JOINTS])
-        self._knee_cols = np.array([TORQUE_JOINTS.index(n) for n in KNEE_JOINTS])  # in self._tau
+        self._knee_idx = loop.torque_idx[_KNEE_COLS]  # in LoopState.tau
         self._knee_limit = loop.tau_limit[self._knee_idx]
         self._walk_window = loop.state.walk_window
         self._mult = np.ones(len(WEIGHT_GROUPS))
@@ -671,7 +672,7 @@ class WalkEnv(gym.Env):
             "torque_jump": -w["torque_jump"] * jump,
             "energy": -w["energy"] * rewards.energy(self._tau[1 : n + 1], self._qd[:n]),
             "knee_load": -w["knee_load"] * rewards.knee_load(
-                np.abs(self._tau[1 : n + 1, self._knee_cols]) / self._knee_limit),
+                np.abs(self._tau[1 : n + 1, _KNEE_COLS]) / self._knee_limit),
             "fall": -w["fall"] * rewards.fall(reason == "fell"),
         }
         self._tau[0] = self._tau[n]
