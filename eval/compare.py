@@ -9,8 +9,8 @@ Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id
 settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
 ``reset(seed=seeds_from + i)`` for every kind: ``baseline`` (action 0: the paper's controller),
 ``rules`` (the hand rules of ``toro_gym.rules`` alone at their default gains, no learned part: the
-arm reflex at gain 1 and DCM stepping at K = 1 with foothold ranges 0.2 / 0.06 m, ``RULES_ENV_KWARGS``,
-every other component 0) and ``policy`` (deterministic actions
+arm reflex at gain 1, DCM stepping at K = 1 with foothold ranges 0.2 / 0.06 m and the knee lift at gain
+1, ``RULES_ENV_KWARGS``, every other component 0) and ``policy`` (deterministic actions
 of the model at ``--policy``, observations normalized by the VecNormalize statistics beside it, in
 eval mode). The env arguments that define actions and observations (``train.ppo.POLICY_ENV_KWARGS``:
 policy_dt, the residual ranges, the arm reflex and DCM stepping flags) are the training run's, read from
@@ -48,9 +48,10 @@ from toro_gym.constants import GRAVITY, TOTAL_MASS
 
 KINDS = ("baseline", "rules", "policy")
 RULES_ENV_KWARGS = {"arm_reflex": True, "arm_range": 1.0, "dcm_stepping": True, "dcm_step_range": 1.0,
-                    "step_range_x": 0.2, "step_range_y": 0.06}
-"""The ``rules`` kind's env arguments; its action is 1 on ``arm`` and ``step_gain`` (both gains 1), 0
-elsewhere."""
+                    "step_range_x": 0.2, "step_range_y": 0.06, "knee_lift": True, "knee_lift_range": 1.0}
+"""The ``rules`` kind's env arguments; its action is 1 on ``RULE_ACTIONS`` (every gain 1), 0 elsewhere."""
+RULE_ACTIONS = ("arm", "step_gain", "lift_gain")
+"""The hand rules' gain components: the arm reflex, DCM stepping, the knee lift."""
 VIDEO_TERRAIN = "mixed"
 VIDEO_FPS = 25
 VIDEO_SIZE = (480, 360)
@@ -121,15 +122,14 @@ def paired(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def kind_action(kind: str, env) -> np.ndarray | None:
-    """The constant action of ``kind`` (``baseline``: 0; ``rules``: 1 on ``arm`` and ``step_gain``), None
-    for ``policy``."""
+    """The constant action of ``kind`` (``baseline``: 0; ``rules``: 1 on each of ``RULE_ACTIONS`` the env
+    has), None for ``policy``."""
     if kind == "policy":
         return None
     a = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
     if kind == "rules":
         names = env.unwrapped.action_names
-        a[names.index("arm")] = 1.0
-        a[names.index("step_gain")] = 1.0
+        a[[names.index(n) for n in RULE_ACTIONS if n in names]] = 1.0
     return a
 
 

@@ -165,7 +165,8 @@ class LoopState:
     tick, when first read. Frames: world unless named; feet indexed ``LEFT = 0``, ``RIGHT = 1``.
 
     Static (the robot and the episode):
-        ``joint_names`` (the joint vector's order), ``joint_range`` (nj, 2) rad, ``torque_idx`` (the
+        ``joint_names`` (the joint vector's order), ``joint_range`` (nj, 2) rad, ``tau_limit`` (nj,) the
+        actuators' torque limits, N m (inf for a joint without a motor), ``torque_idx`` (the
         ``TORQUE_JOINTS``' indices into the joint vector), ``b`` (the DCM time constant
         ``sqrt(Delta z / g)`` of the controller, s), ``mass`` (the controller's model, kg),
         ``k_pose`` (the posture task's stiffness, N m/rad), ``posture_joints``, ``posture_nominal``
@@ -203,6 +204,7 @@ class LoopState:
         m = loop.model
         self.joint_names: tuple[str, ...] = tuple(loop.joint_names)
         self.joint_range = _readonly(np.array([m.jnt_range[m.joint(n).id] for n in self.joint_names]))
+        self.tau_limit = _readonly(loop.tau_limit)
         self.torque_idx = _readonly(np.array([self.joint_names.index(n) for n in TORQUE_JOINTS]))
         self.b = float(wbc.b)
         self.mass = float(dyn.mass)

@@ -433,6 +433,11 @@ class ClosedLoop:
         return self._offset_cmd.copy()
 
     @property
+    def commanded_com_offset(self) -> float:
+        """The CoM height offset in force (``Command.com_offset``), rounded to 1 mm, m."""
+        return self._com_cmd
+
+    @property
     def t(self) -> float:
         """Simulated time since reset, s."""
         return self.tick_count * CONTROL_DT

@@ -67,7 +67,7 @@ EXIT_INTERRUPTED = 130
 POLICY_ENV_KWARGS = ("policy_dt", "timing_range", "weight_decades", "step_range_x", "step_range_y",
                      "retime_swing", "arm_reflex", "arm_range", "dcm_stepping", "dcm_step_range",
                      "upper_body", "upper_body_range", "land_timing", "land_range", "com_height_offset",
-                     "com_height_range", "knee_load_obs")
+                     "com_height_range", "knee_load_obs", "knee_lift", "knee_lift_range")
 """Env arguments that define what an action and an observation mean: an evaluation must reuse the
 training run's values (the reward weights, terrain and challenge it may change)."""
 

@@ -36,7 +36,15 @@ from toro_gym.envs.randomize import (
 )
 from toro_gym.metrics import Recorder, rollout_metrics
 from toro_gym.planning.footsteps import check_timing
-from toro_gym.rules import ArmReflexConfig, arm_reflex, dcm_stepping
+from toro_gym.rules import (
+    KNEE_JOINTS,
+    ArmReflexConfig,
+    KneeLiftConfig,
+    arm_reflex,
+    dcm_stepping,
+    knee_lift,
+    knee_load,
+)
 from toro_gym.scenarios import default_config
 from toro_gym.sim import BASE_ESTIMATORS, ClosedLoop, Push, SimConfig
 from toro_gym.terrain import TERRAINS
@@ -51,18 +59,19 @@ UPPER_BODY_ACTIONS: dict[str, str] = {
 """The ``upper_body`` action components and the posture joint whose reference each moves."""
 OPTIONAL_ACTIONS: dict[str, tuple[str, ...]] = {
     "arm_reflex": ("arm",), "dcm_stepping": ("step_gain",), "upper_body": tuple(UPPER_BODY_ACTIONS),
-    "land_timing": ("t_land",), "com_height_offset": ("com_dz",),
+    "land_timing": ("t_land",), "com_height_offset": ("com_dz",), "knee_lift": ("lift_gain",),
 }
 """The env flags that add action components, and their names, in the order they follow ``ACTION_NAMES``."""
 
 
 def action_names(arm_reflex: bool = False, dcm_stepping: bool = False, upper_body: bool = False,
-                 land_timing: bool = False, com_height_offset: bool = False) -> tuple[str, ...]:
+                 land_timing: bool = False, com_height_offset: bool = False,
+                 knee_lift: bool = False) -> tuple[str, ...]:
     """``WalkEnv``'s action components: ``ACTION_NAMES``, then ``arm`` with ``arm_reflex``, ``step_gain``
     with ``dcm_stepping``, the ``UPPER_BODY_ACTIONS`` with ``upper_body``, ``t_land`` with
-    ``land_timing``, ``com_dz`` with ``com_height_offset``."""
+    ``land_timing``, ``com_dz`` with ``com_height_offset``, ``lift_gain`` with ``knee_lift``."""
     flags = {"arm_reflex": arm_reflex, "dcm_stepping": dcm_stepping, "upper_body": upper_body,
-             "land_timing": land_timing, "com_height_offset": com_height_offset}
+             "land_timing": land_timing, "com_height_offset": com_height_offset, "knee_lift": knee_lift}
     extra = (name for flag, names in OPTIONAL_ACTIONS.items() if flags[flag] for name in names)
     return (*ACTION_NAMES, *extra)
 
@@ -78,10 +87,9 @@ OBS_FIELDS: tuple[tuple[str, int], ...] = (
 KNEE_LOAD_FIELD: tuple[str, int] = ("knee_load", 2)
 """The observation block ``knee_load_obs=True`` appends after ``OBS_FIELDS``: the knees' commanded
 torque over their limit, (left, right)."""
-KNEE_JOINTS: tuple[str, str] = ("left_knee", "right_knee")
-"""The joints of ``knee_load`` (the observation block and the reward term), in its order."""
 _KNEE_COLS = np.array([TORQUE_JOINTS.index(n) for n in KNEE_JOINTS])
-"""Their columns in ``TORQUE_JOINTS`` order (the env's torque buffer, ``ClosedLoop.torque_idx``)."""
+"""The columns of ``KNEE_JOINTS`` (the knee lift's; ``knee_load``'s, the observation block and the
+reward term) in ``TORQUE_JOINTS`` order (the env's torque buffer, ``ClosedLoop.torque_idx``)."""
 
 OBS_SIZE = sum(n for _, n in OBS_FIELDS)
 OBS_CLIP = 100.0
@@ -134,9 +142,10 @@ class WalkEnv(gym.Env):
     baseline --seconds S --seed N`` metric for metric (``record=True`` and :meth:`rollout_metrics`).
 
     ## Action space
-    ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex`` and ``dcm_stepping``, four more
-    with ``upper_body``); names in ``action_names``. Out-of-range components are clipped
-    (counted in ``info["action_clipped"]``); a non-finite or misshapen action raises ``ValueError``.
+    ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex``, ``dcm_stepping``, ``land_timing``,
+    ``com_height_offset`` and ``knee_lift``, four more with ``upper_body``); names in ``action_names``.
+    Out-of-range components are clipped (counted in ``info["action_clipped"]``); a non-finite or
+    misshapen action raises ``ValueError``.
 
     | index | name     | effect (a = the action component)                                  | unit |
     |-------|----------|--------------------------------------------------------------------|------|
@@ -158,8 +167,10 @@ class WalkEnv(gym.Env):
     |       | arm_roll_right   |                                                                |      |
     | after | t_land   | with ``land_timing=True`` only: single-support time of the step in    | s    |
     |       |          | progress t_nom (1 + land_range a); a = 0: its touchdown is kept       |      |
-    | last  | com_dz   | with ``com_height_offset=True`` only: the plan's CoM height from now  | m    |
+    | after | com_dz   | with ``com_height_offset=True`` only: the plan's CoM height from now  | m    |
     |       |          | on, com_height_range a above the gait's                              |      |
+    | last  | lift_gain | with ``knee_lift=True`` only: the knee lift's gain                   | -    |
+    |       |          | g = knee_lift_range a                                                |      |
 
     ``arm`` (the rule ``toro_gym.rules.arm_reflex``, not in the paper): the shoulders are torqued against the
     torso's tilt, ``A = g (K_p theta + K_d omega_xy)`` beyond a dead zone (``ArmReflexConfig``), so the
@@ -187,6 +198,13 @@ class WalkEnv(gym.Env):
     re-solved from the current state, so the CoM reference moves there C^2 within a few tenths of a
     second. It acts on the stance knees' load: a CoM that sinks on soft ground bends them until they
     saturate (docs/experiments.md). At ``a = 0`` the reference is never replanned for it.
+
+    ``lift_gain`` (the rule ``toro_gym.rules.knee_lift``, not in the paper): the plan's CoM height is
+    raised by ``g lift clip((load - load_on) / (1 - load_on), 0, 1)`` (``KneeLiftConfig``: 0.1 m, 0.7),
+    ``load`` the most loaded knee's commanded torque over its limit at the start of the env step,
+    added to ``com_dz``'s offset (the sum within +-0.1 m): a knee that the sinking CoM bends towards
+    its limit is straightened, and the CoM goes back down when the load does. g = 0 is the
+    unmodified controller.
 
     ``step_gain`` (the rule ``toro_gym.rules.dcm_stepping``, not in the paper; the foot-placement
     feedback of capture-point and DCM walking controllers): the foothold offset becomes
@@ -315,6 +333,8 @@ class WalkEnv(gym.Env):
     | com_height_offset | False | bool                          | adds the action component ``com_dz``     |
     | com_height_range | 0.05   | [0, 0.1] m                    | its offset per unit action               |
     | knee_load_obs   | False   | bool                          | adds the observation block ``knee_load`` |
+    | knee_lift       | False   | bool                          | adds the action component ``lift_gain``  |
+    | knee_lift_range | 1.0     | [0, 2]                        | the knee lift's gain g = knee_lift_range a |
 
     ``push_task`` (``toro_gym.envs.randomize.PushTaskConfig``; ``WalkPush-v0``): every episode gets one
     to ``max_pushes`` 0.1-s pushes at random times (so random gait phases) and directions, the impulse up to
@@ -376,6 +396,8 @@ class WalkEnv(gym.Env):
         com_height_range: float = 0.05,
         knee_load_obs: bool = False,
         w_knee_load: float = 0.0,
+        knee_lift: bool = False,
+        knee_lift_range: float = 1.0,
     ):
         o = "WalkEnv"
         check_choice(o, "terrain", terrain, TERRAINS)
@@ -402,6 +424,8 @@ class WalkEnv(gym.Env):
         check_choice(o, "com_height_offset", com_height_offset, (False, True))
         check_range(o, "com_height_range", com_height_range, 0.0, MAX_COM_OFFSET, "m")
         check_choice(o, "knee_load_obs", knee_load_obs, (False, True))
+        check_choice(o, "knee_lift", knee_lift, (False, True))
+        check_range(o, "knee_lift_range", knee_lift_range, 0.0, 2.0)
         check_choice(o, "timing_info", timing_info, (False, True))
         check_choice(o, "base_estimator", base_estimator, BASE_ESTIMATORS)
         if blas_threads is not None:
@@ -457,14 +481,19 @@ class WalkEnv(gym.Env):
         self.land_range = float(land_range)
         self.com_height_offset = com_height_offset
         self.com_height_range = float(com_height_range)
-        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing, com_height_offset)
+        self.knee_lift = knee_lift
+        self.knee_lift_range = float(knee_lift_range)
+        self.knee_lift_config = KneeLiftConfig()
+        self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing, com_height_offset,
+                                         knee_lift)
         names = self.action_names
         self._action_idx = {
             "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
             "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
             "step": np.array([names.index("step_x"), names.index("step_y")]),
             "upper_body": np.array([names.index(n) for n in UPPER_BODY_ACTIONS if n in names], dtype=int),
-            **{name: names.index(name) for name in ("arm", "step_gain", "t_land", "com_dz") if name in names},
+            **{name: names.index(name) for name in ("arm", "step_gain", "t_land", "com_dz", "lift_gain")
+               if name in names},
         }
         self._upper_joints = tuple(UPPER_BODY_ACTIONS.values())
         self.knee_load_obs = knee_load_obs
@@ -523,8 +552,7 @@ class WalkEnv(gym.Env):
         apply_model_mismatch(loop.model, loop.data, loop.pelvis_id, self.challenge, self.np_random)
         self._dof_idx = loop.motor_dof
         self._robot_body = loop.pelvis_id
-        self._knee_idx = loop.torque_idx[_KNEE_COLS]  # in LoopState.tau
-        self._knee_limit = loop.tau_limit[self._knee_idx]
+        self._knee_limit = loop.tau_limit[loop.torque_idx[_KNEE_COLS]]
         self._walk_window = loop.state.walk_window
         self._mult = np.ones(len(WEIGHT_GROUPS))
         self._prev_action = np.zeros(len(self.action_names))
@@ -594,7 +622,8 @@ class WalkEnv(gym.Env):
 
     def _apply_action(self, a: np.ndarray) -> None:
         """The action's :class:`~toro_gym.command.Command` (timing and foothold residuals, weight
-        multipliers), amended by the DCM stepping and arm reflex rules at the action's gains."""
+        multipliers, the CoM height), amended by the knee lift, DCM stepping and arm reflex rules at the
+        action's gains."""
         loop, i = self.loop, self._action_idx
         t_ss, t_ds = self._t_nominal * (1.0 + self.timing_range * a[i["timing"]])
         self._mult[:] = 10.0 ** (self.weight_decades * a[i["weights"]])
@@ -605,6 +634,9 @@ class WalkEnv(gym.Env):
         cmd = Command(t_ss=float(t_ss), t_ds=float(t_ds), step_offset=(float(step[0]), float(step[1])),
                       retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()),
                       t_ss_current=t_land, com_offset=dz)
+        if self.knee_lift:
+            gain = self.knee_lift_range * float(a[i["lift_gain"]])
+            cmd = knee_lift(loop.state, cmd, gain, self.knee_lift_config)
         if self.dcm_stepping:
             gain = self.dcm_step_range * float(a[i["step_gain"]])
             cmd = dcm_stepping(loop.state, cmd, gain, self.step_range)
@@ -710,7 +742,7 @@ class WalkEnv(gym.Env):
         np.divide(loop.commanded_offset, self.step_range, out=o[s["step_offset"]], where=self.step_range > 0)
         o[s["prev_action"]] = self._prev_action
         if self.knee_load_obs:
-            o[s["knee_load"]] = np.abs(st.tau[self._knee_idx]) / self._knee_limit
+            o[s["knee_load"]] = knee_load(st)
         np.nan_to_num(o, copy=False, nan=0.0, posinf=OBS_CLIP, neginf=-OBS_CLIP)
         np.clip(o, -OBS_CLIP, OBS_CLIP, out=o)
         return o.astype(np.float32)
