@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import toro_gym
-from toro_gym.envs.walk import OBS_FIELDS, REWARD_TERMS, action_names
+from toro_gym.envs.walk import OBS_FIELDS, OPTIONAL_ACTIONS, REWARD_TERMS, action_names
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -87,7 +87,8 @@ def _assert_same_order(expected: list, got: list, what: str) -> None:
 def test_action_table_lists_every_action_in_order():
     rows = table_under("### Action")
     names = _column(rows, "name", "### Action")
-    _assert_same_order(list(action_names(True, True, True, True, True)), names, "action table (### Action)")
+    _assert_same_order(list(action_names(**dict.fromkeys(OPTIONAL_ACTIONS, True))), names,
+                       "action table (### Action)")
 
 
 def test_observation_table_lists_every_block_with_its_size_in_order():
