@@ -22,11 +22,12 @@ from typing import Any
 import numpy as np
 
 from eval._io import emit_json, map_episodes
-from eval.compare import kind_action, kind_env_kwargs, paired
+from eval.compare import RULE_ACTIONS, kind_action, kind_env_kwargs, paired
 
 ENV_ID = "toro_gym/WalkMixed-v0"
-OTHER_RULES = ("arm", "step_gain")
-"""The rules' gains that ``--baseline`` sets to 0."""
+LIFT = "lift_gain"
+OTHER_RULES = tuple(n for n in RULE_ACTIONS if n != LIFT)
+"""The rules' gains that ``--baseline`` sets to 0 (all but the knee lift's)."""
 
 
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
@@ -42,7 +43,7 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     env = gym.make(ENV_ID, **kw, knee_load_obs=True)
     names = env.unwrapped.action_names
     action = kind_action("rules", env)
-    action[names.index("lift_gain")] = task["gain"]
+    action[names.index(LIFT)] = task["gain"]
     if not task["rules"]:
         action[[names.index(n) for n in OTHER_RULES]] = 0.0
     load = [env.unwrapped.observation_names.index(f"knee_load[{i}]") for i in range(2)]
