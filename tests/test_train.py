@@ -151,6 +151,7 @@ def test_the_documented_command_line_parses():
     (["--algo", "a2c"], "algo"),
     (["--init-action", *"1.5 0 0 0 0 0 0 0 0".split()], "init_action"),
     (["--init-action", *"1 1 0 0 0 0 0 0 0".split(), "--no-zero-init-action"], "init_action"),
+    (["--head-decay", "1.5"], "head_decay"), (["--head-decay", "0.1", "--no-zero-init-action"], "head_decay"),
     (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}',
       "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()], "init_action has 10 values: .* 11"),
 ])
@@ -268,6 +269,38 @@ def test_zeroed_action_head_gives_exactly_the_zero_residual():
     ppo.zero_action_head(model, start)
     mean, _ = model.predict(obs, deterministic=True)
     assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-7)
+    venv.close()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_head_decay_moves_the_mean_action_back_toward_the_start(algo):
+    """The output layer is affine in its weights and bias: decaying both by the same fraction toward
+    (0, b0) moves PPO's mean action exactly that fraction of the way back to init_action, for every
+    observation; decay 1 is the start itself (SAC's too, through its tanh)."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(algo=algo, env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, buffer_size=1000)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.algorithm(algo)("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0,
+                                **ppo.algo_kwargs(cfg))
+    obs = np.random.default_rng(1).normal(0.0, 3.0, (64, venv.observation_space.shape[0])).astype(np.float32)
+    start = (0.5, 0.9, 0.0, 0.0, -0.25, 0.0, 0.0, -0.5, 0.25)
+    ppo.zero_action_head(model, start, cfg.log_std_init)
+    layer = model.actor.mu if algo == "sac" else model.policy.action_net
+    with torch.no_grad():  # a trained head: moved off its start
+        layer.weight.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(2))
+        layer.bias.add_(0.1)
+    drifted, _ = model.predict(obs, deterministic=True)
+    assert np.abs(drifted - np.array(start)).max() > 0.05
+    if algo == "ppo":
+        ppo.decay_action_head(model, start, 0.25)
+        mean, _ = model.predict(obs, deterministic=True)
+        inside = np.abs(drifted) < 1.0  # predict clips to the action space
+        assert np.allclose(mean[inside], (start + 0.75 * (drifted - np.array(start)))[inside], atol=1e-6)
+    ppo.decay_action_head(model, start, 1.0)
+    mean, _ = model.predict(obs, deterministic=True)
+    assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-6)
     venv.close()
 
 
@@ -427,7 +460,7 @@ def test_an_evaluation_reuses_the_env_kwargs_that_define_the_action(tmp_path):
 def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     out = tmp_path / "run"
     run_train(*TINY, "--total-timesteps", "2048", "--eval-freq", "1024", "--eval-episodes", "1",
-              "--checkpoint-freq", "1024", "--out", str(out), "--verbose", "0")
+              "--checkpoint-freq", "1024", "--head-decay", "0.5", "--out", str(out), "--verbose", "0")
     for name in ("model.zip", "vecnormalize.pkl", "config.json", "best/best_model.zip",
                  "best/vecnormalize.pkl", "eval/evaluations.npz"):
         assert (out / name).is_file(), name
@@ -463,7 +496,7 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     tb = tb_scalars(out / "tb" / "PPO_1")
     for tag in ("walk/fall_rate", "walk/distance_m", "walk/dcm_err_mm", "walk/residual_abs_mean",
                 "walk/residual_abs/t_ss", "walk/residual_abs/w_effort", "walk/reward/dcm", "walk/t_ss",
-                "eval/fall_rate", "eval/mean_reward", "rollout/ep_rew_mean"):
+                "eval/fall_rate", "eval/mean_reward", "rollout/ep_rew_mean", "train/action_head_norm"):
         assert tag in tb, tag
     assert [s for s, _ in tb["walk/fall_rate"]] == [1024, 2048]
     assert all(0.0 <= v <= 1.0 for _, v in tb["walk/fall_rate"])

@@ -178,6 +178,11 @@ class TrainConfig:
     init_action: tuple[float, ...] = ()
     """Initial mean action with zero_init_action (the last layer's bias): one value in [-1, 1] per
     action component (env.unwrapped.action_names), e.g. a residual found by a sweep; empty = all 0."""
+    head_decay: float = 0.0
+    """After each rollout, pull the policy's output layer toward its start: weights x (1 - head_decay),
+    bias -> init_action + (1 - head_decay) (bias - init_action) (train.ppo.decay_action_head); 0 = off.
+    A prior toward the initial policy: the deterministic action leaves init_action only as far as the
+    updates keep pushing it, instead of drifting with their noise."""
     norm_obs: bool = True
     """VecNormalize: normalize observations by running statistics."""
     norm_reward: bool = True
@@ -253,6 +258,9 @@ class TrainConfig:
                                  f"component, {len(names)} ({', '.join(names)})")
             for a in self.init_action:
                 check_range(o, "init_action", a, -1.0, 1.0)
+        check_range(o, "head_decay", self.head_decay, 0.0, 1.0)
+        if self.head_decay > 0 and not self.zero_init_action:
+            raise ValueError(f"{o}.head_decay = {self.head_decay}: needs zero_init_action (its start)")
         check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
         check_range(o, "eval_freq", self.eval_freq, 0, 10**12)
         check_range(o, "eval_episodes", self.eval_episodes, 1, 10**4)
@@ -539,28 +547,44 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {n: getattr(cfg, n) for n in names}
 
 
-def zero_action_head(model: BaseAlgorithm, init_action: tuple[float, ...] = (),
-                     log_std_init: float | None = None) -> None:
-    """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
-    the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
-    the gradient w.r.t. the layer is not zero. An off-policy actor squashes its Gaussian by tanh: its
-    mean layer's bias is ``artanh(init_action)``, and its log-std layer is zeroed too, with the bias
-    ``log_std_init``, so that it starts with PPO's exploration noise."""
+def _action_head(model: BaseAlgorithm, init_action: tuple[float, ...]) -> tuple[torch.nn.Linear, torch.Tensor]:
+    """The policy's mean-action layer and the bias that makes its output ``init_action`` (default 0) with
+    zero weights: PPO's ``action_net`` and ``init_action``; an off-policy actor squashes its Gaussian by
+    tanh, so its ``mu`` and ``artanh(init_action)``."""
     n = model.action_space.shape[0]
     if init_action and len(init_action) != n:
         raise ValueError(f"TrainConfig.init_action has {len(init_action)} values: the env's action has {n}")
     a0 = torch.as_tensor(init_action or [0.0] * n, dtype=torch.float32)
+    if isinstance(model, OffPolicyAlgorithm):
+        return model.actor.mu, torch.atanh(a0.clamp(-0.999, 0.999))
+    return model.policy.action_net, a0
+
+
+def zero_action_head(model: BaseAlgorithm, init_action: tuple[float, ...] = (),
+                     log_std_init: float | None = None) -> None:
+    """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
+    the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
+    the gradient w.r.t. the layer is not zero. An off-policy actor's log-std layer is zeroed too, with
+    the bias ``log_std_init``, so that it starts with PPO's exploration noise."""
+    layer, bias = _action_head(model, init_action)
     with torch.no_grad():
-        if isinstance(model, OffPolicyAlgorithm):
-            actor = model.actor
-            actor.mu.weight.zero_()
-            actor.mu.bias.copy_(torch.atanh(a0.clamp(-0.999, 0.999)))
-            if log_std_init is not None and isinstance(actor.log_std, torch.nn.Linear):
-                actor.log_std.weight.zero_()
-                actor.log_std.bias.fill_(log_std_init)
-            return
-        model.policy.action_net.weight.zero_()
-        model.policy.action_net.bias.copy_(a0)
+        layer.weight.zero_()
+        layer.bias.copy_(bias)
+        if log_std_init is not None and isinstance(model, OffPolicyAlgorithm) \
+                and isinstance(model.actor.log_std, torch.nn.Linear):
+            model.actor.log_std.weight.zero_()
+            model.actor.log_std.bias.fill_(log_std_init)
+
+
+def decay_action_head(model: BaseAlgorithm, init_action: tuple[float, ...], decay: float) -> None:
+    """Move the policy's output layer the fraction ``decay`` of the way back to the state
+    :func:`zero_action_head` gives it: ``W <- (1 - decay) W``, ``b <- b0 + (1 - decay) (b - b0)``. The
+    hidden layers are left alone; with the weights at zero the mean action is ``init_action`` wherever
+    the observation is, so this is weight decay toward the initial policy."""
+    layer, bias = _action_head(model, init_action)
+    with torch.no_grad():
+        layer.weight.mul_(1.0 - decay)
+        layer.bias.copy_(bias + (1.0 - decay) * (layer.bias - bias))
 
 
 class TrainedPolicy:
@@ -715,6 +739,22 @@ class PushCurriculumCallback(BaseCallback):
         self.logger.record("curriculum/impulse_Ns", self.task.impulse(self.level))
         if math.isfinite(self._last_survival):
             self.logger.record("curriculum/survival", self._last_survival)
+
+
+class HeadDecayCallback(BaseCallback):
+    """``TrainConfig.head_decay``: :func:`decay_action_head` at the end of every rollout (before its
+    update)."""
+
+    def __init__(self, init_action: tuple[float, ...], decay: float):
+        super().__init__()
+        self.init_action, self.decay = init_action, decay
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        decay_action_head(self.model, self.init_action, self.decay)
+        self.logger.record("train/action_head_norm", float(_action_head(self.model, ())[0].weight.detach().norm()))
 
 
 class ResidualInitCallback(BaseCallback):
@@ -882,6 +922,8 @@ def train(cfg: TrainConfig) -> TrainResult:
         task = venv.get_attr("push_task", [0])[0] if venv.has_attr("push_task") else None
         if task is not None:
             callbacks.append(PushCurriculumCallback(task, cfg.out / CURRICULUM_FILE))
+        if cfg.head_decay > 0:
+            callbacks.append(HeadDecayCallback(cfg.init_action, cfg.head_decay))
         if cfg.eval_freq > 0:
             n_eval = min(n, cfg.eval_episodes)
             eval_env = VecNormalize(make_vec_env(cfg, n_eval), training=False, norm_obs=cfg.norm_obs,
