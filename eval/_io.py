@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import multiprocessing
 from collections.abc import Callable
@@ -36,3 +37,16 @@ def map_episodes(fn: Callable[[dict], Any], tasks: list[dict], workers: int) -> 
         return [fn(t) for t in tasks]
     with multiprocessing.get_context("spawn").Pool(n_proc) as pool:
         return pool.map(fn, tasks, chunksize=1)
+
+
+def seed_range(text: str) -> list[int]:
+    """argparse type of ``--seeds FIRST-LAST`` (inclusive) or ``--seeds N``: the list of seeds."""
+    lo, _, hi = text.partition("-")
+    try:
+        first, last = int(lo), int(hi or lo)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: must be FIRST-LAST (inclusive) or one seed") \
+            from None
+    if last < first:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: LAST must be at least FIRST")
+    return list(range(first, last + 1))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from eval._io import emit_json, map_episodes
+from eval._io import emit_json, map_episodes, seed_range
 from eval.compare import RULE_ACTIONS, kind_action, kind_env_kwargs, paired
 
 ENV_ID = "toro_gym/WalkMixed-v0"
@@ -76,21 +76,9 @@ def run(seeds: list[int], gains: list[float], rules: bool = True, workers: int =
     return out
 
 
-def _seed_range(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    try:
-        first, last = int(lo), int(hi or lo)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds {text!r}: must be FIRST-LAST (inclusive) or one seed") \
-            from None
-    if last < first:
-        raise argparse.ArgumentTypeError(f"--seeds {text!r}: LAST must be at least FIRST")
-    return list(range(first, last + 1))
-
-
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m studies.knee_lift", description=__doc__.split("\n")[0])
-    p.add_argument("--seeds", type=_seed_range, required=True, help="FIRST-LAST, inclusive")
+    p.add_argument("--seeds", type=seed_range, required=True, help="FIRST-LAST, inclusive")
     p.add_argument("--gain", type=float, nargs="+", default=[0.0, 1.0], help="lift gains, in [0, 1]")
     p.add_argument("--baseline", action="store_true", help="without the other hand rules (the baseline)")
     p.add_argument("--workers", type=int, default=2)

@@ -29,6 +29,7 @@ from toro_gym.envs.walk import (
     ACTION_NAMES,
     CAMERA_DEFAULT,
     OBS_SIZE,
+    OPTIONAL_ACTIONS,
     REWARD_TERMS,
     ChallengeConfig,
     WalkEnv,
@@ -160,6 +161,27 @@ def test_optional_action_adds_one_component_and_its_zero_is_the_baseline(flag, n
             np.testing.assert_array_equal(x[:OBS_SIZE], y)
     *_, q = _episode(env, np.append(zero, np.float32(1.0)), 4)
     assert np.abs(q - ref_q).max() > moved
+
+
+def test_a_component_whose_range_is_zero_has_no_effect():
+    """Every optional component on, every range 0: ``action_ranges`` names them 0, and an episode under a
+    random constant action is the baseline's, state for state and reward for reward."""
+    flags = {flag: True for flag in OPTIONAL_ACTIONS}
+    ranges = dict(timing_range=0.0, weight_decades=0.0, step_range_x=0.0, step_range_y=0.0, arm_range=0.0,
+                  dcm_step_range=0.0, upper_body_range=0.0, land_range=0.0, com_height_range=0.0,
+                  knee_lift_range=0.0)
+    env = make("toro_gym/WalkMixed-v0", **flags, **ranges, **_OPTIONAL_KW)
+    n = len(env.unwrapped.action_names)
+    assert env.unwrapped.action_ranges == (0.0,) * n
+    wide = make("toro_gym/WalkMixed-v0", **flags, **_OPTIONAL_KW).unwrapped
+    assert dict(zip(wide.action_names, wide.action_ranges))["step_y"] == wide.step_range[1]
+    assert dict(zip(wide.action_names, wide.action_ranges))["lift_gain"] == wide.knee_lift_range
+    _, ref_r, ref_q = _episode(make("toro_gym/WalkMixed-v0", **_OPTIONAL_KW),
+                               np.zeros(len(ACTION_NAMES), np.float32), 4)
+    action = np.random.default_rng(0).uniform(-1.0, 1.0, n).astype(np.float32)
+    _, r, q = _episode(env, action, 4)
+    np.testing.assert_array_equal(q, ref_q)
+    assert r == ref_r
 
 
 def test_knee_load_observation_is_mujocos_knee_torque_over_its_limit_and_changes_nothing_else():

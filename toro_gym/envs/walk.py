@@ -145,7 +145,9 @@ class WalkEnv(gym.Env):
     ``Box(-1, 1, (9,), float32)`` (one more with each of ``arm_reflex``, ``dcm_stepping``, ``land_timing``,
     ``com_height_offset`` and ``knee_lift``, four more with ``upper_body``); names in ``action_names``.
     Out-of-range components are clipped (counted in ``info["action_clipped"]``); a non-finite or
-    misshapen action raises ``ValueError``.
+    misshapen action raises ``ValueError``. ``action_ranges`` holds each component's range, the
+    argument in its row below (r, D, step_range_x, ...), in the order of ``action_names``; a component
+    whose range is 0 has no effect (its value still shows in ``prev_action``).
 
     | index | name     | effect (a = the action component)                                  | unit |
     |-------|----------|--------------------------------------------------------------------|------|
@@ -487,6 +489,12 @@ class WalkEnv(gym.Env):
         self.action_names = action_names(arm_reflex, dcm_stepping, upper_body, land_timing, com_height_offset,
                                          knee_lift)
         names = self.action_names
+        ranges = {"t_ss": timing_range, "t_ds": timing_range,
+                  **{f"w_{g}": weight_decades for g in WEIGHT_GROUPS}, "step_x": step_range_x,
+                  "step_y": step_range_y, "arm": arm_range, "step_gain": dcm_step_range,
+                  **{n: upper_body_range for n in UPPER_BODY_ACTIONS}, "t_land": land_range,
+                  "com_dz": com_height_range, "lift_gain": knee_lift_range}
+        self.action_ranges = tuple(float(ranges[n]) for n in names)
         self._action_idx = {
             "timing": np.array([names.index("t_ss"), names.index("t_ds")]),
             "weights": np.array([names.index(f"w_{g}") for g in WEIGHT_GROUPS]),
@@ -629,7 +637,8 @@ class WalkEnv(gym.Env):
         self._mult[:] = 10.0 ** (self.weight_decades * a[i["weights"]])
         step = self.step_range * a[i["step"]]
         land = float(a[i["t_land"]]) if self.land_timing else 0.0
-        t_land = self._t_nominal[0] * (1.0 + self.land_range * land) if land != 0.0 else None
+        land *= self.land_range
+        t_land = self._t_nominal[0] * (1.0 + land) if land != 0.0 else None
         dz = self.com_height_range * float(a[i["com_dz"]]) if self.com_height_offset else 0.0
         cmd = Command(t_ss=float(t_ss), t_ds=float(t_ds), step_offset=(float(step[0]), float(step[1])),
                       retime_swing=self.retime_swing, mpc_weights=tuple(self._mult.tolist()),
