@@ -547,7 +547,8 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {n: getattr(cfg, n) for n in names}
 
 
-def _action_head(model: BaseAlgorithm, init_action: tuple[float, ...]) -> tuple[torch.nn.Linear, torch.Tensor]:
+def _action_head(model: BaseAlgorithm,
+                 init_action: tuple[float, ...]) -> tuple[torch.nn.Linear, torch.Tensor]:
     """The policy's mean-action layer and the bias that makes its output ``init_action`` (default 0) with
     zero weights: PPO's ``action_net`` and ``init_action``; an off-policy actor squashes its Gaussian by
     tanh, so its ``mu`` and ``artanh(init_action)``."""
@@ -754,7 +755,8 @@ class HeadDecayCallback(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         decay_action_head(self.model, self.init_action, self.decay)
-        self.logger.record("train/action_head_norm", float(_action_head(self.model, ())[0].weight.detach().norm()))
+        weight = _action_head(self.model, ())[0].weight.detach()
+        self.logger.record("train/action_head_norm", float(weight.norm()))
 
 
 class ResidualInitCallback(BaseCallback):
