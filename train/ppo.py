@@ -181,8 +181,7 @@ class TrainConfig:
     head_decay: float = 0.0
     """After each rollout, pull the policy's output layer toward its start: weights x (1 - head_decay),
     bias -> init_action + (1 - head_decay) (bias - init_action) (train.ppo.decay_action_head); 0 = off.
-    A prior toward the initial policy: the deterministic action leaves init_action only as far as the
-    updates keep pushing it, instead of drifting with their noise."""
+    A prior toward the initial policy: decoupled weight decay toward the start, not toward zero."""
     norm_obs: bool = True
     """VecNormalize: normalize observations by running statistics."""
     norm_reward: bool = True
