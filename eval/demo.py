@@ -2,7 +2,7 @@
 policy against it, with reports.
 
     python -m eval.demo [--out out/demo] [--seconds 12] [--terrains flat rough ...]
-                        [--policy assets/policies/ppo_push/model.zip] [--episodes 2] [--no-policy]
+                        [--policy assets/policies/push_reg/model.zip] [--episodes 2] [--no-policy]
 
 1. For each terrain, the paper's experiment (:mod:`toro_gym.scenarios`, the baseline controller,
    seed 0): the rollout metrics (``<terrain>.json``), a rendered frame (``<terrain>.png``,
@@ -30,19 +30,21 @@ from toro_gym.scenarios import ON_FEATURE_S, default_config
 from toro_gym.sim import run_closed_loop
 from toro_gym.terrain import TERRAINS
 
-SHIPPED_POLICY = ASSETS_DIR / "policies" / "ppo_push" / "model.zip"
-"""The residual PPO policy shipped with the package (assets/policies/ppo_push/: trained on the push task on
-the estimator, atop the arm reflex and DCM stepping, with the upper-body action; the earlier
-ppo_mixed_arm_dcm, ppo_mixed_arm and ppo_mixed, trained on the ground truth, are kept beside it)."""
+SHIPPED_POLICY = ASSETS_DIR / "policies" / "push_reg" / "model.zip"
+"""The residual PPO policy shipped with the package (assets/policies/push_reg/: trained on the push task on
+the estimator, atop the arm reflex, DCM stepping and the knee lift; the earlier ppo_push, on the estimator
+atop the first two rules, and ppo_mixed_arm_dcm, ppo_mixed_arm and ppo_mixed, trained on the ground truth,
+are kept beside it)."""
 DEMO_PUSHES: tuple[tuple[str, str, float, float], ...] = (
-    ("flat", "ss_mid", 90.0, 17.5), ("grass", "ss_early", 45.0, 22.5), ("flat", "ss_late", 225.0, 22.5),
+    ("flat", "ss_mid", 90.0, 17.5), ("grass", "ss_early", 45.0, 22.5), ("grass", "ss_mid", 270.0, 22.5),
     ("flat", "ds", 270.0, 17.5),
 )
-"""(terrain, phase, direction deg, impulse N s) of the demo's 0.1-s pushes, at seed 0: trials of the push
-benchmark's bisection (docs/training.md#push-recovery-benchmark-evalpush_recovery, session 16) where the
-kinds differ: a push to the left mid single support that the baseline falls from and the rules and the
-policy survive (its videos), one that only the policy survives, one that only the rules survive, and
-a push to the right in double support that only the rules survive."""
+"""(terrain, phase, direction deg, impulse N s) of the demo's 0.1-s pushes, at seed 0, chosen in advance
+among the push benchmark's cells (docs/training.md#push-recovery-benchmark-evalpush_recovery) where the
+kinds differ, for the shipped policy: a push to the left mid single support that the baseline falls from
+and the rules and the policy survive (its videos), one to the front left early in single support on grass
+that only the policy survives, one to the right mid single support on grass that only the rules survive,
+and one to the right in double support that only the baseline falls from."""
 HELD_OUT_SEEDS = 20000
 """First evaluation seed: disjoint from the training envs' (0-3) and the training-time evaluation's
 (10000-10003)."""

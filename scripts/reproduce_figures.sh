@@ -21,7 +21,7 @@ $R --terrain mattress --seconds 72 --no-mpc --no-stabilization --json $O/mattres
 $R --terrain flat --stand --seconds 10 --json $O/stand.json
 $R --terrain flat --stand --seconds 4 --push 1.0,150,0,0.1 --json $O/stand_push_sag.json
 $R --terrain flat --stand --seconds 4 --push 1.0,0,100,0.1 --json $O/stand_push_lat.json
-$P -m eval.push_recovery --policy assets/policies/ppo_push/model.zip --kinds baseline rules policy --json $O/push_recovery.json
+$P -m eval.push_recovery --policy assets/policies/push_reg/model.zip --kinds baseline rules policy --json $O/push_recovery.json
 $P -m studies.mpc_sensitivity --seconds 12 --json $O/mpc_sensitivity.json --markdown $O/mpc_sensitivity.md
 $P -m eval.cop_circle --json $O/cop_circle.json --plots $O
 $P -m eval.estimator --terrain flat --seconds 12 --seed 0 --json $O/estimator.json --plots $O
