@@ -12,9 +12,9 @@ import shutil
 import numpy as np
 import pytest
 
-ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
+from studies import action_spread  # imports train.ppo (torch) only inside its episodes
 
-from studies import action_spread  # noqa: E402
+ppo = pytest.importorskip("train.ppo", reason="needs the [train] extra (torch, stable-baselines3)")
 
 ENV = {"episode_seconds": 1.0, "policy_dt": 0.005, "timing_range": 0.0}
 START = (0.5, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0, -0.5, 0.0)
