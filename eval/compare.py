@@ -37,6 +37,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -141,10 +142,9 @@ def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any],
     return {**(RULES_ENV_KWARGS if kind == "rules" else policy_kwargs), **(overrides or {})}
 
 
-def run_episode(task: dict[str, Any]) -> dict[str, Any]:
-    """One episode: ``task`` has terrain, seed, kind (``KINDS``), policy (path), env_kwargs, seconds
-    (None = the env's default) and video (a path or None); optionally ``options`` (``reset``'s, e.g.
-    exact pushes) and ``camera`` (the video's ``default_camera_config``). Returns its metrics."""
+def episode_env(task: dict[str, Any]):
+    """The env of ``task`` (terrain, env_kwargs, seconds, video, camera; see :func:`run_episode`), built as
+    every episode of this module builds it."""
     import gymnasium as gym
 
     import toro_gym  # noqa: F401  (registers the ids in a fresh worker)
@@ -153,28 +153,47 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     kw = dict(task["env_kwargs"])
     if task["seconds"] is not None:
         kw["episode_seconds"] = task["seconds"]
-    video = task["video"]
-    # w_energy = 1: the energy reward term is then exactly -(sum |tau qdot| dt) / (m g 1 m/s)
-    if video:
+    if task["video"]:
         kw.update(render_mode="rgb_array", width=VIDEO_SIZE[0], height=VIDEO_SIZE[1],
                   default_camera_config=task.get("camera"))
-    env = gym.make(env_id(task["terrain"]), record=True, w_energy=1.0, **make_kwargs(kw))
+    # w_energy = 1: the energy reward term is then exactly -(sum |tau qdot| dt) / (m g 1 m/s)
+    return gym.make(env_id(task["terrain"]), record=True, w_energy=1.0, **make_kwargs(kw))
+
+
+def episode_steps(env, task: dict[str, Any]) -> Iterator[tuple[float, bool, dict[str, Any]]]:
+    """Reset ``env`` with ``task``'s seed and options and act as its kind does until the episode ends:
+    yields ``(reward, done, info)`` after every env step."""
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     constant = kind_action(task["kind"], env)
-    frame_every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
-    frames = []
     obs, info = env.reset(seed=task["seed"], options=task.get("options"))
-    ret, energy_J, steps = 0.0, 0.0, 0
     done = False
     while not done:
         action = constant if policy is None else policy.act(obs)
         obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        yield float(reward), done, info
+
+
+def run_episode(task: dict[str, Any]) -> dict[str, Any]:
+    """One episode: ``task`` has terrain, seed, kind (``KINDS``), policy (path), env_kwargs, seconds
+    (None = the env's default) and video (a path or None); optionally ``options`` (``reset``'s, e.g.
+    exact pushes), ``camera`` (the video's ``default_camera_config``) and ``stop_at`` (s: the episode
+    ends with the env step that reaches this simulated time, the plan still walking). Returns its
+    metrics."""
+    env = episode_env(task)
+    stop_at = task.get("stop_at")
+    video = task["video"]
+    frame_every = max(1, round(1.0 / (VIDEO_FPS * env.unwrapped.policy_dt)))
+    frames = []
+    ret, energy_J, steps = 0.0, 0.0, 0
+    for reward, done, info in episode_steps(env, task):
         ret += reward
         energy_J -= info["reward_energy"] * TOTAL_MASS * GRAVITY
         steps += 1
-        done = terminated or truncated
         if video and (steps % frame_every == 0 or done):
             frames.append(env.render())
+        if stop_at is not None and env.unwrapped.loop.t >= stop_at:
+            break
     m = env.unwrapped.rollout_metrics()
     env.close()
     if video:

@@ -9,11 +9,12 @@ A horizontal force on the torso for ``--duration`` (0.1 s) while the robot walks
 default experiment (``toro_gym/Walk<Terrain>-v0``, undisturbed otherwise): in each of ``--directions``
 directions (0 deg = forward, counter-clockwise, so 90 deg pushes to the left) at each of the gait
 phases ``PHASES`` of the second step (early, middle and late in its single support, the middle of
-the double support after it). The episode runs until ``RECOVERY_S`` after the push; "survived" = no
-fall (``ClosedLoop.fell``) by then. The largest survived impulse of a cell (N s) is found by
-bisection: the bracket's top starts at ``FIRST_BRACKET_NS`` and doubles until a fall (at most
-``MAX_NS``), then ``--iters`` halvings. Every trial of every cell is ``reset(seed=--seed)``: a cell's
-value is reproducible by seed.
+the double support after it), in the plan of the kind's own walk (``push_time``). The episode's plan
+walks the id's whole episode, so the steps after the push go on; the trial ends ``RECOVERY_S`` after
+the push, and "survived" = no fall (``ClosedLoop.fell``) by then. The largest survived impulse of a
+cell (N s) is found by bisection: the bracket's top starts at ``FIRST_BRACKET_NS`` and doubles until
+a fall (at most ``MAX_NS``), then ``--iters`` halvings. Every trial of every cell is
+``reset(seed=--seed)``: a cell's value is reproducible by seed.
 
 The kinds are ``eval.compare``'s: ``baseline`` (action 0), ``rules`` (the hand rules alone at their
 default gains) and ``policy`` (the model at ``--policy``, deterministic). The JSON holds, per kind,
@@ -45,15 +46,46 @@ FIRST_BRACKET_NS = 20.0
 MAX_NS = 160.0
 
 
-def push_time(terrain: str, phase: str) -> float:
-    """Start of the push at ``phase`` of the terrain's default gait, s: the second single support
-    starts at ``t_init + t_ss + t_ds``."""
-    from toro_gym.scenarios import default_config
+def push_time(task: dict[str, Any]) -> float:
+    """Start of the push of ``task``'s cell, s: ``PHASES[phase]`` in the plan of the kind's own walk,
+    rounded to 1 ms. The kind walks undisturbed from ``reset(seed)`` until then; the elapsed fraction
+    is of the second step's single support (lift-off to touchdown) or of the double support after it
+    (touchdown to the next lift-off) as the plan in force at each env step has them, so a kind that
+    changes the step timing is pushed at the same phase of its own gait as one that does not. The
+    trials that follow run the same steps up to the push (same seed, deterministic actions)."""
+    key = json.dumps({k: task[k] for k in ("kind", "policy", "env_kwargs", "terrain", "phase", "seed")},
+                     sort_keys=True)
+    if key not in _PUSH_TIMES:
+        _PUSH_TIMES[key] = _measure_push_time(task)
+    return _PUSH_TIMES[key]
 
-    gait = default_config(terrain, 10.0).gait
-    kind, frac = PHASES[phase]
-    t_ss2 = gait.t_init + gait.t_ss + gait.t_ds
-    return t_ss2 + frac * gait.t_ss if kind == "ss" else t_ss2 + gait.t_ss + frac * gait.t_ds
+
+_PUSH_TIMES: dict[str, float] = {}
+"""The measured push times of this process, by cell (one walk per kind, terrain, phase and seed)."""
+
+
+def _measure_push_time(task: dict[str, Any]) -> float:
+    from eval.compare import episode_env, episode_steps
+
+    kind, frac = PHASES[task["phase"]]
+    env = episode_env({**task, "seconds": None, "video": None, "options": None})
+    t_push = None
+    for _, done, _ in episode_steps(env, {**task, "options": None}):
+        loop = env.unwrapped.loop  # the episode's, made by reset
+        steps = loop.state.steps
+        start, end = ((steps[1].lift_off, steps[1].touchdown) if kind == "ss"
+                      else (steps[1].touchdown, steps[2].lift_off))
+        t = start + frac * (end - start)
+        if loop.t >= start and t < loop.t + env.unwrapped.policy_dt:
+            t_push = round(max(t, loop.t), 3)
+            break
+        if done:
+            break
+    env.close()
+    if t_push is None:
+        raise RuntimeError(f"push_recovery: the {kind} phase of the second step never came ({task['kind']}, "
+                           f"{task['terrain']}, seed {task['seed']}): the walk ended first")
+    return t_push
 
 
 def survives(task: dict[str, Any], impulse: float, video: Path | None = None) -> bool:
@@ -62,12 +94,13 @@ def survives(task: dict[str, Any], impulse: float, video: Path | None = None) ->
     the front (a lateral push shows)."""
     from eval.compare import run_episode
 
-    t_push = push_time(task["terrain"], task["phase"])
+    t_push = push_time(task)
     force = impulse / task["duration"]
     angle = np.radians(task["direction_deg"])
     push = (t_push, force * np.cos(angle), force * np.sin(angle), task["duration"])
-    episode = run_episode({**task, "seconds": t_push + RECOVERY_S, "options": {"pushes": [push]},
-                           "video": None if video is None else str(video), "camera": {"azimuth": 180.0}})
+    episode = run_episode({**task, "seconds": None, "stop_at": t_push + RECOVERY_S,
+                           "options": {"pushes": [push]}, "video": None if video is None else str(video),
+                           "camera": {"azimuth": 180.0}})
     return not episode["fell"]
 
 

@@ -209,6 +209,50 @@ def test_a_push_benchmark_cell_is_reproducible_by_seed():
     assert push_recovery.survives(task, first["trials"][-1][0]) == first["trials"][-1][1]
 
 
+@pytest.mark.parametrize("t_ss_action", [0.0, -1.0])
+def test_a_cells_push_lands_at_its_phase_of_the_kinds_own_gait(monkeypatch, t_ss_action):
+    """The push time of each phase is the closed form of the gait the kind walks: t_init + t_ss + t_ds
+    + f t_ss in the second single support, + t_ss + f t_ds in the double support after it, with the
+    timing residual's t_nom (1 + r a) when the kind holds one (here t_ss = t_ds = a)."""
+    from eval import compare, push_recovery
+    from toro_gym.scenarios import default_config
+
+    def constant(kind, env):
+        a = np.zeros(env.action_space.shape, env.action_space.dtype)
+        a[[env.unwrapped.action_names.index(n) for n in ("t_ss", "t_ds")]] = t_ss_action
+        return a
+
+    monkeypatch.setattr(compare, "kind_action", constant)
+    monkeypatch.setattr(push_recovery, "_PUSH_TIMES", {})
+    gait = default_config("flat", 20.0).gait
+    scale = 1.0 + 0.3 * t_ss_action  # the default timing_range
+    t_ss, t_ds = round(gait.t_ss * scale, 3), round(gait.t_ds * scale, 3)
+    t2 = gait.t_init + t_ss + t_ds
+    expected = {"ss_early": t2 + 0.2 * t_ss, "ss_mid": t2 + 0.5 * t_ss, "ss_late": t2 + 0.8 * t_ss,
+                "ds": t2 + t_ss + 0.5 * t_ds}
+    for phase, t in expected.items():
+        task = dict(kind="baseline", policy="None", env_kwargs={}, terrain="flat", phase=phase,
+                    direction_deg=0.0, duration=0.1, iters=0, seed=0)
+        assert push_recovery.push_time(task) == pytest.approx(round(t, 3), abs=1e-9), phase
+
+
+def test_a_trial_ends_after_the_recovery_window_with_the_plan_still_walking():
+    """A trial stops ``RECOVERY_S`` after the push (``stop_at``), while the id's plan has steps left:
+    the recovery may step on, as in walking (the plan does not come to a stop at the push)."""
+    from eval import push_recovery
+    from eval.compare import run_episode
+    from toro_gym.scenarios import default_config
+
+    task = dict(kind="baseline", policy="None", env_kwargs={}, terrain="flat", phase="ds",
+                direction_deg=0.0, duration=0.1, iters=0, seed=0)
+    t_end = push_recovery.push_time(task) + push_recovery.RECOVERY_S
+    episode = run_episode({**task, "seconds": None, "video": None, "stop_at": t_end})
+    assert t_end <= episode["sim_seconds"] < t_end + 0.02 + 1e-9
+    gait = default_config("flat", 20.0).gait  # the id's 20 s
+    last_lift_off = gait.t_init + (gait.n_steps - 1) * (gait.t_ss + gait.t_ds)
+    assert last_lift_off > t_end + 1.0
+
+
 # ---------------------------------------------------------------------------- landing time
 def test_t_land_zero_is_the_baseline_and_it_retimes_the_step_in_progress_and_the_next():
     """``t_land`` = 0 is the baseline state for state; -1 in mid-swing moves the touchdown of the swing
