@@ -162,9 +162,19 @@ def episode_env(task: dict[str, Any]):
 
 def episode_steps(env, task: dict[str, Any]) -> Iterator[tuple[float, bool, dict[str, Any]]]:
     """Reset ``env`` with ``task``'s seed and options and act as its kind does until the episode ends:
-    yields ``(reward, done, info)`` after every env step."""
-    policy = _policy(task["policy"]) if task["kind"] == "policy" else None
+    yields ``(reward, done, info)`` after every env step. ``task["action_overrides"]`` (optional,
+    ``{name: value}``) replaces components of a constant kind's action (baseline, rules)."""
     constant = kind_action(task["kind"], env)
+    overrides = task.get("action_overrides") or {}
+    if overrides:
+        if constant is None:
+            raise ValueError("action_overrides: only for the constant kinds (baseline, rules), not 'policy'")
+        names = env.unwrapped.action_names
+        for name, value in overrides.items():
+            if name not in names:
+                raise ValueError(f"action_overrides: no action component {name!r}; valid: {list(names)}")
+            constant[names.index(name)] = value
+    policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     obs, info = env.reset(seed=task["seed"], options=task.get("options"))
     done = False
     while not done:

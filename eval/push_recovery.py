@@ -53,8 +53,8 @@ def push_time(task: dict[str, Any]) -> float:
     (touchdown to the next lift-off) as the plan in force at each env step has them, so a kind that
     changes the step timing is pushed at the same phase of its own gait as one that does not. The
     trials that follow run the same steps up to the push (same seed, deterministic actions)."""
-    key = json.dumps({k: task[k] for k in ("kind", "policy", "env_kwargs", "terrain", "phase", "seed")},
-                     sort_keys=True)
+    fields = ("kind", "policy", "env_kwargs", "terrain", "phase", "seed", "action_overrides")
+    key = json.dumps({k: task.get(k) for k in fields}, sort_keys=True)
     if key not in _PUSH_TIMES:
         _PUSH_TIMES[key] = _measure_push_time(task)
     return _PUSH_TIMES[key]

@@ -210,20 +210,12 @@ def test_a_push_benchmark_cell_is_reproducible_by_seed():
 
 
 @pytest.mark.parametrize("t_ss_action", [0.0, -1.0])
-def test_a_cells_push_lands_at_its_phase_of_the_kinds_own_gait(monkeypatch, t_ss_action):
+def test_a_cells_push_lands_at_its_phase_of_the_kinds_own_gait(t_ss_action):
     """The push time of each phase is the closed form of the gait the kind walks: t_init + t_ss + t_ds
     + f t_ss in the second single support, + t_ss + f t_ds in the double support after it, with the
     timing residual's t_nom (1 + r a) when the kind holds one (here t_ss = t_ds = a)."""
-    from eval import compare, push_recovery
+    from eval import push_recovery
     from toro_gym.scenarios import default_config
-
-    def constant(kind, env):
-        a = np.zeros(env.action_space.shape, env.action_space.dtype)
-        a[[env.unwrapped.action_names.index(n) for n in ("t_ss", "t_ds")]] = t_ss_action
-        return a
-
-    monkeypatch.setattr(compare, "kind_action", constant)
-    monkeypatch.setattr(push_recovery, "_PUSH_TIMES", {})
     gait = default_config("flat", 20.0).gait
     scale = 1.0 + 0.3 * t_ss_action  # the default timing_range
     t_ss, t_ds = round(gait.t_ss * scale, 3), round(gait.t_ds * scale, 3)
@@ -232,8 +224,22 @@ def test_a_cells_push_lands_at_its_phase_of_the_kinds_own_gait(monkeypatch, t_ss
                 "ds": t2 + t_ss + 0.5 * t_ds}
     for phase, t in expected.items():
         task = dict(kind="baseline", policy="None", env_kwargs={}, terrain="flat", phase=phase,
-                    direction_deg=0.0, duration=0.1, iters=0, seed=0)
+                    direction_deg=0.0, duration=0.1, iters=0, seed=0,
+                    action_overrides={"t_ss": t_ss_action, "t_ds": t_ss_action})
         assert push_recovery.push_time(task) == pytest.approx(round(t, 3), abs=1e-9), phase
+
+
+def test_action_overrides_name_the_valid_components_and_refuse_a_policy():
+    from eval.compare import episode_env, episode_steps
+
+    task = dict(kind="baseline", policy="None", env_kwargs={}, terrain="flat", seconds=0.1, video=None,
+                seed=0, action_overrides={"t_sss": 1.0})
+    env = episode_env(task)
+    with pytest.raises(ValueError, match=r"no action component 't_sss'; valid: \['t_ss'"):
+        next(episode_steps(env, task))
+    with pytest.raises(ValueError, match="only for the constant kinds"):
+        next(episode_steps(env, {**task, "kind": "policy", "policy": None}))
+    env.close()
 
 
 def test_a_trial_ends_after_the_recovery_window_with_the_plan_still_walking():
