@@ -68,9 +68,10 @@ def _measure_push_time(task: dict[str, Any]) -> float:
     from eval.compare import episode_env, episode_steps
 
     kind, frac = PHASES[task["phase"]]
-    env = episode_env({**task, "seconds": None, "video": None, "options": None})
+    walk = {**task, "seconds": None, "video": None, "options": None}  # the trials' walk, undisturbed
+    env = episode_env(walk)
     t_push = None
-    for _, done, _ in episode_steps(env, {**task, "options": None}):
+    for _, done, _ in episode_steps(env, walk):
         loop = env.unwrapped.loop  # the episode's, made by reset
         steps = loop.state.steps
         start, end = ((steps[1].lift_off, steps[1].touchdown) if kind == "ss"
