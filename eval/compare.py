@@ -4,6 +4,8 @@
     python -m eval.compare --kinds baseline rules policy --policy P --terrains mixed --episodes 300 \
         --seeds-from 50000 --json out/mixed.json
     python -m eval.compare --merge out/mixed_a.json out/mixed_b.json --json out/mixed.json
+    python -m eval.compare --kinds rules --set t_ss=-0.5 t_ds=-0.5 --terrains mixed --episodes 60 \
+        --seeds-from 70270 --json out/rules_fast.json
 
 Each terrain runs its registered id (``toro_gym/Walk<Terrain>-v0``) with that id's default challenge
 settings: flat is undisturbed, mixed is the challenge course. Episode ``i`` of a terrain is
@@ -15,7 +17,10 @@ of the model at ``--policy``, observations normalized by the VecNormalize statis
 eval mode). The env arguments that define actions and observations (``train.ppo.POLICY_ENV_KWARGS``:
 policy_dt, the residual ranges, the arm reflex and DCM stepping flags) are the training run's, read from
 its config.json. Episodes run in ``--workers``
-processes; the result depends only on the seeds, not on the worker count.
+processes; the result depends only on the seeds, not on the worker count. ``--set NAME=VALUE ...``
+holds action components of the constant kinds (baseline, rules) at a value in [-1, 1] (their
+``action_overrides``): a probe of one residual's leverage, recorded in the config as
+``action_overrides``.
 
 The JSON is ``{terrain: {"baseline": {...}, "rules": {...}, "policy": {...}, "paired": {...}}}`` (the
 kinds run) with ``fall_rate``, ``fall_rate_ci95``
@@ -134,6 +139,33 @@ def kind_action(kind: str, env) -> np.ndarray | None:
     return a
 
 
+def parse_set(text: str) -> tuple[str, float]:
+    """argparse type of ``NAME=VALUE`` with VALUE in [-1, 1] (``--set``: an action component held)."""
+    name, sep, value = text.partition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not sep or not name or not -1.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE with VALUE in [-1, 1]")
+    return name, v
+
+
+def check_overrides(kind: str, env_kwargs: dict[str, Any], overrides: dict[str, float]) -> None:
+    """``ValueError`` unless ``overrides`` may apply to ``kind`` with ``env_kwargs``: a constant kind, and
+    every name one of its env's action components (the error lists the valid ones)."""
+    from toro_gym.envs.walk import OPTIONAL_ACTIONS, action_names
+
+    if not overrides:
+        return
+    if kind not in ("baseline", "rules"):
+        raise ValueError(f"action_overrides: only for the constant kinds (baseline, rules), not {kind!r}")
+    names = action_names(**{flag: bool(env_kwargs.get(flag, False)) for flag in OPTIONAL_ACTIONS})
+    for name in overrides:
+        if name not in names:
+            raise ValueError(f"action_overrides: no action component {name!r}; valid: {list(names)}")
+
+
 def kind_env_kwargs(kind: str, policy_kwargs: dict[str, Any],
                     overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env arguments of ``kind``: the policy run's for ``policy`` and ``baseline`` (the baseline's
@@ -166,14 +198,10 @@ def episode_steps(env, task: dict[str, Any]) -> Iterator[tuple[float, bool, dict
     ``{name: value}``) replaces components of a constant kind's action (baseline, rules)."""
     constant = kind_action(task["kind"], env)
     overrides = task.get("action_overrides") or {}
-    if overrides:
-        if constant is None:
-            raise ValueError("action_overrides: only for the constant kinds (baseline, rules), not 'policy'")
-        names = env.unwrapped.action_names
-        for name, value in overrides.items():
-            if name not in names:
-                raise ValueError(f"action_overrides: no action component {name!r}; valid: {list(names)}")
-            constant[names.index(name)] = value
+    check_overrides(task["kind"], task["env_kwargs"], overrides)
+    names = env.unwrapped.action_names
+    for name, value in overrides.items():
+        constant[names.index(name)] = value
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
     obs, info = env.reset(seed=task["seed"], options=task.get("options"))
     done = False
@@ -283,11 +311,13 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
             terrains: tuple[str, ...] = WALK_TERRAINS, seconds: float | None = None, workers: int = 2,
             video: Path | None = None,
             env_overrides: dict[str, Any] | None = None, kinds: tuple[str, ...] = ("baseline", "policy"),
-            ) -> dict[str, Any]:
+            action_overrides: dict[str, float] | None = None) -> dict[str, Any]:
     """Run ``kinds`` on ``episodes`` seeds per terrain; returns the JSON dict. ``policy``: the model
     (None when ``policy`` is not among the kinds). ``video``: where to write the video of the policy's
     first mixed-course episode (None = none). ``env_overrides``: env arguments replacing the training
-    run's (an ablation: ``timing_range=0`` switches the policy's timing residuals off)."""
+    run's (an ablation: ``timing_range=0`` switches the policy's timing residuals off).
+    ``action_overrides``: ``{name: value}`` held on the constant kinds' actions (``--set``; the kind
+    ``policy`` refuses them)."""
     from train.ppo import policy_env_kwargs
 
     if "policy" in kinds and policy is None:
@@ -295,8 +325,11 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     policy_kwargs = policy_env_kwargs(policy) if policy is not None else {}
     env_kwargs = kind_env_kwargs("policy", policy_kwargs, env_overrides)
     seeds = list(range(seeds_from, seeds_from + episodes))
+    for k in kinds:
+        check_overrides(k, kind_env_kwargs(k, policy_kwargs, env_overrides), action_overrides or {})
     tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), seconds=seconds, video=None,
-                  env_kwargs=kind_env_kwargs(k, policy_kwargs, env_overrides))
+                  env_kwargs=kind_env_kwargs(k, policy_kwargs, env_overrides),
+                  action_overrides=action_overrides)
              for t in terrains for k in kinds for s in seeds]
     if video is not None:
         first = next((x for x in tasks if x["terrain"] == VIDEO_TERRAIN and x["kind"] == "policy"), None)
@@ -496,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "'{\"weight_decades\": 0}' = timing-only")
     p.add_argument("--kinds", nargs="+", default=["baseline", "policy"], choices=KINDS,
                    help="controllers to run (default: baseline policy); 'rules' = the hand rules alone")
+    p.add_argument("--set", type=parse_set, nargs="+", default=[], metavar="NAME=VALUE",
+                   help="hold these action components (VALUE in [-1, 1]) on the constant kinds' actions "
+                   "(baseline, rules), e.g. t_ss=-0.5 t_ds=-0.5; not with the kind 'policy'")
     p.add_argument("--merge", nargs="+", type=Path, default=None, metavar="JSON",
                    help="run nothing: merge these comparisons of one setting (other seeds, other kinds, "
                    "e.g. an evaluation split over sittings) into --json")
@@ -504,15 +540,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
     """``--merge``: :func:`merge` of the JSONs at ``paths`` (each with its ``.config.json``, whose
-    ``seconds``, ``env_overrides`` and, among the runs of the kind ``policy``, ``policy`` must agree),
-    written to ``out`` with its own config. Returns the merged dict."""
+    ``seconds``, ``env_overrides``, ``action_overrides`` and, among the runs of the kind ``policy``,
+    ``policy`` must agree), written to ``out`` with its own config. Returns the merged dict."""
     metas = []
     for p in paths:
         cfg = Path(f"{p}.config.json")
         if not p.is_file() or not cfg.is_file():
             raise SystemExit(f"--merge {p}: needs the file and its {cfg.name} beside it")
         metas.append(json.loads(cfg.read_text()))
-    for key in ("seconds", "env_overrides"):
+    for key in ("seconds", "env_overrides", "action_overrides"):
         if len({json.dumps(m.get(key), sort_keys=True) for m in metas}) > 1:
             raise SystemExit(f"--merge: the runs differ in {key!r}: {[m.get(key) for m in metas]}")
     policies = {m["policy"] for m in metas if "policy" in m.get("kinds", [])}
@@ -527,7 +563,7 @@ def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
         "kinds": [k for k in KINDS if any(k in m.get("kinds", []) for m in metas)],
         "seeds": {t: r[next(k for k in KINDS if k in r)]["seeds"] for t, r in result.items()},
         "seconds": metas[0].get("seconds"), "env_overrides": metas[0].get("env_overrides"),
-        "configs": metas,
+        "action_overrides": metas[0].get("action_overrides"), "configs": metas,
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
@@ -565,14 +601,18 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--env-kwargs {args.env_kwargs!r}: must be a JSON object")
     with_video = args.report is not None and not args.no_video and "policy" in kinds
     video = args.report / f"{VIDEO_TERRAIN}_policy" if with_video else None
-    result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers, video,
-                     args.env_kwargs, kinds)
+    try:
+        result = compare(args.policy, args.episodes, args.seeds_from, terrains, args.seconds, args.workers,
+                         video, args.env_kwargs, kinds, dict(args.set) or None)
+    except ValueError as e:
+        raise SystemExit(f"--set: {e}") from None
     meta = {
         "policy": str(args.policy), "episodes": args.episodes, "seeds_from": args.seeds_from,
         "seeds": list(range(args.seeds_from, args.seeds_from + args.episodes)), "terrains": list(terrains),
         "seconds": args.seconds, "workers": args.workers, "env_ids": {t: env_id(t) for t in terrains},
         "env_kwargs": {**(policy_env_kwargs(args.policy) if args.policy else {}), **args.env_kwargs},
-        "env_overrides": args.env_kwargs, "rules_env_kwargs": RULES_ENV_KWARGS if "rules" in kinds else None,
+        "env_overrides": args.env_kwargs, "action_overrides": dict(args.set) or None,
+        "rules_env_kwargs": RULES_ENV_KWARGS if "rules" in kinds else None,
         "kinds": list(kinds), "policy_dt_default": WALK_POLICY_DT,
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

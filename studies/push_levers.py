@@ -20,22 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from eval._io import emit_json, map_episodes
+from eval.compare import parse_set
 
 CELLS = (("flat", "ss_early", 90.0), ("flat", "ss_mid", 90.0), ("grass", "ss_early", 90.0),
          ("grass", "ss_mid", 90.0), ("flat", "ds", 270.0), ("grass", "ss_mid", 135.0))
 """(terrain, phase, direction deg) of the rules' weakest cells."""
-
-
-def parse_set(text: str) -> tuple[str, float]:
-    """argparse type of ``NAME=VALUE`` with VALUE in [-1, 1]."""
-    name, sep, value = text.partition("=")
-    try:
-        v = float(value)
-    except ValueError:
-        v = float("nan")
-    if not sep or not name or not -1.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE with VALUE in [-1, 1]")
-    return name, v
 
 
 def run(overrides: dict[str, float], kind: str = "rules", workers: int = 2, iters: int = 3) -> dict[str, Any]:

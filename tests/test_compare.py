@@ -311,3 +311,31 @@ def test_merge_of_a_split_evaluation_is_the_single_run(tmp_path):
                          "--seeds-from", "7", "--kinds", "baseline", "--json", str(other)]) == 0
     with pytest.raises(SystemExit, match="differ in 'seconds'"):
         compare.main(["--merge", str(paths[0]), str(other), "--json", str(out)])
+
+
+def test_set_holds_components_of_the_constant_kinds(zero_policy, tmp_path):
+    """``--set``: a component held at the kind's own value changes nothing, state for state; another
+    value changes the episode; the config records it and a merge with a run without it is refused;
+    an unknown name lists the valid ones, the kind ``policy`` refuses it, a value outside [-1, 1] is an
+    argparse error."""
+    kw = dict(episodes=1, seeds_from=2, terrains=("flat",), seconds=0.4, workers=1, kinds=("rules",))
+    plain = compare.compare(None, **kw)["flat"]["rules"]["per_episode"]
+    assert compare.compare(None, action_overrides={"arm": 1.0}, **kw)["flat"]["rules"]["per_episode"] == plain
+    held = compare.compare(None, action_overrides={"w_com": 1.0}, **kw)["flat"]["rules"]["per_episode"]
+    assert held[0]["dcm_err_mean_mm"] != plain[0]["dcm_err_mean_mm"]
+    args = ["--episodes", "1", "--terrains", "flat", "--seconds", "0.4", "--workers", "1", "--seeds-from", "2"]
+    a, b, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "m.json"
+    assert compare.main([*args, "--kinds", "rules", "--set", "w_com=1", "--json", str(a)]) == 0
+    assert json.loads(Path(f"{a}.config.json").read_text())["action_overrides"] == {"w_com": 1.0}
+    assert json.loads(a.read_text())["flat"]["rules"]["per_episode"] == held
+    assert compare.main([*args, "--kinds", "rules", "--json", str(b)]) == 0
+    with pytest.raises(SystemExit, match="differ in 'action_overrides'"):
+        compare.main(["--merge", str(a), str(b), "--json", str(out)])
+    with pytest.raises(SystemExit, match=r"no action component 'w_cmo'; valid: \['t_ss'"):
+        compare.main([*args, "--kinds", "rules", "--set", "w_cmo=1", "--json", str(out)])
+    with pytest.raises(SystemExit, match="only for the constant kinds"):
+        compare.main([*args, "--kinds", "rules", "policy", "--policy", str(zero_policy), "--set", "arm=1",
+                      "--json", str(out)])
+    with pytest.raises(SystemExit) as err:
+        compare.main([*args, "--kinds", "rules", "--set", "arm=2", "--json", str(out)])
+    assert err.value.code == 2
