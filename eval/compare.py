@@ -368,16 +368,17 @@ def tabulate(episodes: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, 
     return out
 
 
-def merge(results: list[dict[str, Any]]) -> dict[str, Any]:
+def merge(results: list[dict[str, Any]], kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
     """One comparison from several of the same setting (:func:`compare`'s JSON dicts): runs of other
-    seeds or other kinds, e.g. one evaluation split over sittings. Every episode depends on its seed and
-    kind alone, so the merge is the comparison a single run over the union would give. A seed in two
-    runs of one kind must have the same result in both; every kind of a terrain must end with the same
-    seeds (a ``ValueError`` names the terrain, the kind and the seeds missing)."""
+    seeds or other kinds, e.g. one evaluation split over sittings; only the ``kinds`` named are taken.
+    Every episode depends on its seed and kind alone, so the merge is the comparison a single run over
+    the union would give. A seed in two runs of one kind must have the same result in both; every kind
+    of a terrain must end with the same seeds (a ``ValueError`` names the terrain, the kind and the seeds
+    missing)."""
     pooled: dict[str, dict[str, dict[int, dict[str, Any]]]] = {}
     for r in results:
         for t, block in r.items():
-            for k in KINDS:
+            for k in kinds:
                 for e in block.get(k, {}).get("per_episode", []):
                     got = pooled.setdefault(t, {}).setdefault(k, {}).setdefault(e["seed"], e)
                     if got != e:
@@ -527,8 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="env arguments replacing the training run's, for an ablation: "
                    "'{\"timing_range\": 0}' = weights-only residuals, "
                    "'{\"weight_decades\": 0}' = timing-only")
-    p.add_argument("--kinds", nargs="+", default=["baseline", "policy"], choices=KINDS,
-                   help="controllers to run (default: baseline policy); 'rules' = the hand rules alone")
+    p.add_argument("--kinds", nargs="+", default=None, choices=KINDS,
+                   help="controllers to run (default: baseline policy); 'rules' = the hand rules alone; "
+                   "with --merge: the kinds to take from the files (default: all)")
     p.add_argument("--set", type=parse_set, nargs="+", default=[], metavar="NAME=VALUE",
                    help="hold these action components (VALUE in [-1, 1]) on the constant kinds' actions "
                    "(baseline, rules), e.g. t_ss=-0.5 t_ds=-0.5; not with the kind 'policy'")
@@ -538,10 +540,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
-    """``--merge``: :func:`merge` of the JSONs at ``paths`` (each with its ``.config.json``, whose
-    ``seconds``, ``env_overrides``, ``action_overrides`` and, among the runs of the kind ``policy``,
-    ``policy`` must agree), written to ``out`` with its own config. Returns the merged dict."""
+def merge_files(paths: list[Path], out: Path, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
+    """``--merge``: :func:`merge` of ``kinds`` from the JSONs at ``paths`` (each with its
+    ``.config.json``, whose ``seconds``, ``env_overrides``, ``action_overrides`` and, with ``policy``
+    among ``kinds``, the ``policy`` of the runs of that kind must agree), written to ``out`` with its
+    own config. Returns the merged dict."""
     metas = []
     for p in paths:
         cfg = Path(f"{p}.config.json")
@@ -551,16 +554,16 @@ def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
     for key in ("seconds", "env_overrides", "action_overrides"):
         if len({json.dumps(m.get(key), sort_keys=True) for m in metas}) > 1:
             raise SystemExit(f"--merge: the runs differ in {key!r}: {[m.get(key) for m in metas]}")
-    policies = {m["policy"] for m in metas if "policy" in m.get("kinds", [])}
+    policies = {m["policy"] for m in metas if "policy" in m.get("kinds", []) and "policy" in kinds}
     if len(policies) > 1:
         raise SystemExit(f"--merge: the runs of the kind 'policy' differ in 'policy': {sorted(policies)}")
     try:
-        result = merge([json.loads(p.read_text()) for p in paths])
+        result = merge([json.loads(p.read_text()) for p in paths], kinds)
     except ValueError as e:
         raise SystemExit(f"--merge: {e}") from None
     meta = {
         "merged_from": [str(p) for p in paths], "policy": next(iter(policies), "None"),
-        "kinds": [k for k in KINDS if any(k in m.get("kinds", []) for m in metas)],
+        "kinds": [k for k in kinds if any(k in m.get("kinds", []) for m in metas)],
         "seeds": {t: r[next(k for k in KINDS if k in r)]["seeds"] for t, r in result.items()},
         "seconds": metas[0].get("seconds"), "env_overrides": metas[0].get("env_overrides"),
         "action_overrides": metas[0].get("action_overrides"), "configs": metas,
@@ -574,7 +577,8 @@ def merge_files(paths: list[Path], out: Path) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.merge is not None:
-        _print_summary(merge_files(args.merge, args.json))
+        taken = tuple(k for k in KINDS if k in (args.kinds or KINDS))
+        _print_summary(merge_files(args.merge, args.json, taken))
         return 0
     single_threaded_blas()
     if args.episodes is None:
@@ -587,7 +591,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--seconds {args.seconds}: must be in (0, 3600]")
     from train.ppo import find_vecnormalize, policy_env_kwargs
 
-    kinds = tuple(k for k in KINDS if k in args.kinds)
+    kinds = tuple(k for k in KINDS if k in (args.kinds or ("baseline", "policy")))
     if "policy" in kinds:
         if args.policy is None:
             raise SystemExit("--kinds policy needs --policy PATH")

@@ -281,15 +281,17 @@ def test_env_overrides_reach_every_kind():
 
 
 def test_merge_of_a_split_evaluation_is_the_single_run(tmp_path):
-    """Runs of other seeds and other kinds merge into the comparison one run over the union gives; a
-    seed missing for one kind, or two runs disagreeing on a seed, is an error naming it; the CLI checks
-    that the runs share their setting."""
+    """Runs of other seeds and other kinds merge into the comparison one run over the union gives (and,
+    taking some kinds, into that of those kinds alone); a seed missing for one kind, or two runs
+    disagreeing on a seed, is an error naming it; the CLI checks that the runs share their setting."""
     kw = dict(terrains=("flat",), seconds=0.3, workers=1)
     whole = compare.compare(None, episodes=2, seeds_from=5, kinds=("baseline", "rules"), **kw)
     a = compare.compare(None, episodes=1, seeds_from=5, kinds=("baseline", "rules"), **kw)
     b = compare.compare(None, episodes=1, seeds_from=6, kinds=("baseline",), **kw)
     c = compare.compare(None, episodes=1, seeds_from=6, kinds=("rules",), **kw)
     assert compare.merge([c, a, b]) == whole
+    rules_only = compare.compare(None, episodes=2, seeds_from=5, kinds=("rules",), **kw)
+    assert compare.merge([a, b, c], kinds=("rules",)) == rules_only
     with pytest.raises(ValueError, match=r"flat / rules lacks seeds \[6\]"):
         compare.merge([a, b])
     bad = json.loads(json.dumps(b))
@@ -306,6 +308,9 @@ def test_merge_of_a_split_evaluation_is_the_single_run(tmp_path):
     assert compare.main(["--merge", *map(str, paths), "--json", str(out)]) == 0
     assert json.loads(out.read_text()) == json.loads(json.dumps(whole))
     assert json.loads(Path(f"{out}.config.json").read_text())["seeds"] == {"flat": [5, 6]}
+    assert compare.main(["--merge", *map(str, paths), "--kinds", "rules", "--json", str(out)]) == 0
+    assert json.loads(out.read_text()) == json.loads(json.dumps(rules_only))
+    assert json.loads(Path(f"{out}.config.json").read_text())["kinds"] == ["rules"]
     other = tmp_path / "c.json"
     assert compare.main(["--episodes", "1", "--terrains", "flat", "--seconds", "0.2", "--workers", "1",
                          "--seeds-from", "7", "--kinds", "baseline", "--json", str(other)]) == 0
