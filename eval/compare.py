@@ -39,6 +39,7 @@ a video of one policy episode on the mixed course.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -540,11 +541,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _model_identity(path: str) -> str:
+    """What makes two runs' ``policy`` the same model: the file's SHA-256 where it exists (a copy, e.g. the
+    shipped one in ``assets/policies``, is the same model), else the path."""
+    f = Path(path)
+    return hashlib.sha256(f.read_bytes()).hexdigest() if f.is_file() else path
+
+
 def merge_files(paths: list[Path], out: Path, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
     """``--merge``: :func:`merge` of ``kinds`` from the JSONs at ``paths`` (each with its
     ``.config.json``, whose ``seconds``, ``env_overrides``, ``action_overrides`` and, with ``policy``
-    among ``kinds``, the ``policy`` of the runs of that kind must agree), written to ``out`` with its
-    own config. Returns the merged dict."""
+    among ``kinds``, the model of the runs of that kind (:func:`_model_identity`) must agree), written
+    to ``out`` with its own config (its ``policy``: the first of their paths in sort order). Returns the
+    merged dict."""
     metas = []
     for p in paths:
         cfg = Path(f"{p}.config.json")
@@ -555,14 +564,14 @@ def merge_files(paths: list[Path], out: Path, kinds: tuple[str, ...] = KINDS) ->
         if len({json.dumps(m.get(key), sort_keys=True) for m in metas}) > 1:
             raise SystemExit(f"--merge: the runs differ in {key!r}: {[m.get(key) for m in metas]}")
     policies = {m["policy"] for m in metas if "policy" in m.get("kinds", []) and "policy" in kinds}
-    if len(policies) > 1:
+    if len({_model_identity(p) for p in policies}) > 1:
         raise SystemExit(f"--merge: the runs of the kind 'policy' differ in 'policy': {sorted(policies)}")
     try:
         result = merge([json.loads(p.read_text()) for p in paths], kinds)
     except ValueError as e:
         raise SystemExit(f"--merge: {e}") from None
     meta = {
-        "merged_from": [str(p) for p in paths], "policy": next(iter(policies), "None"),
+        "merged_from": [str(p) for p in paths], "policy": min(policies, default="None"),
         "kinds": [k for k in kinds if any(k in m.get("kinds", []) for m in metas)],
         "seeds": {t: r[next(k for k in KINDS if k in r)]["seeds"] for t, r in result.items()},
         "seconds": metas[0].get("seconds"), "env_overrides": metas[0].get("env_overrides"),

@@ -344,3 +344,28 @@ def test_set_holds_components_of_the_constant_kinds(zero_policy, tmp_path):
     with pytest.raises(SystemExit) as err:
         compare.main([*args, "--kinds", "rules", "--set", "arm=2", "--json", str(out)])
     assert err.value.code == 2
+
+
+def test_merge_takes_a_copied_model_as_the_same_and_refuses_another(zero_policy, bias_policy, tmp_path):
+    """Runs of the kind ``policy`` merge when their models are the same bytes (a copy at another path,
+    as the shipped one in assets/policies is); another model is refused, unless only the other kinds
+    are taken."""
+    import shutil
+
+    copy = tmp_path / "copy" / "model.zip"
+    shutil.copytree(zero_policy.parent, copy.parent)
+    args = ["--episodes", "1", "--terrains", "flat", "--seconds", "0.3", "--workers", "1",
+            "--kinds", "rules", "policy"]
+    runs = {}
+    for name, policy, first in (("zero", zero_policy, "5"), ("copy", copy, "6"), ("bias", bias_policy, "6")):
+        runs[name] = tmp_path / f"{name}.json"
+        assert compare.main([*args, "--policy", str(policy), "--seeds-from", first,
+                             "--json", str(runs[name])]) == 0
+    out = tmp_path / "m.json"
+    assert compare.main(["--merge", str(runs["zero"]), str(runs["copy"]), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["flat"]["policy"]["seeds"] == [5, 6]
+    with pytest.raises(SystemExit, match="differ in 'policy'"):
+        compare.main(["--merge", str(runs["zero"]), str(runs["bias"]), "--json", str(out)])
+    assert compare.main(["--merge", str(runs["zero"]), str(runs["bias"]), "--kinds", "rules",
+                         "--json", str(out)]) == 0
+    assert list(json.loads(out.read_text())["flat"]) == ["rules", "paired"]
