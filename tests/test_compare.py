@@ -328,7 +328,8 @@ def test_set_holds_components_of_the_constant_kinds(zero_policy, tmp_path):
     assert compare.compare(None, action_overrides={"arm": 1.0}, **kw)["flat"]["rules"]["per_episode"] == plain
     held = compare.compare(None, action_overrides={"w_com": 1.0}, **kw)["flat"]["rules"]["per_episode"]
     assert held[0]["dcm_err_mean_mm"] != plain[0]["dcm_err_mean_mm"]
-    args = ["--episodes", "1", "--terrains", "flat", "--seconds", "0.4", "--workers", "1", "--seeds-from", "2"]
+    args = ["--episodes", "1", "--terrains", "flat", "--seconds", "0.4", "--workers", "1",
+            "--seeds-from", "2"]
     a, b, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "m.json"
     assert compare.main([*args, "--kinds", "rules", "--set", "w_com=1", "--json", str(a)]) == 0
     assert json.loads(Path(f"{a}.config.json").read_text())["action_overrides"] == {"w_com": 1.0}
