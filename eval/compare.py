@@ -152,16 +152,13 @@ def parse_set(text: str) -> tuple[str, float]:
     return name, v
 
 
-def check_overrides(kind: str, env_kwargs: dict[str, Any], overrides: dict[str, float]) -> None:
-    """``ValueError`` unless ``overrides`` may apply to ``kind`` with ``env_kwargs``: a constant kind, and
-    every name one of its env's action components (the error lists the valid ones)."""
-    from toro_gym.envs.walk import OPTIONAL_ACTIONS, action_names
-
+def check_overrides(kind: str, names: tuple[str, ...], overrides: dict[str, float]) -> None:
+    """``ValueError`` unless ``overrides`` may apply to ``kind`` whose env's action components are
+    ``names``: a constant kind, and every name one of them (the error lists the valid ones)."""
     if not overrides:
         return
     if kind not in ("baseline", "rules"):
         raise ValueError(f"action_overrides: only for the constant kinds (baseline, rules), not {kind!r}")
-    names = action_names(**{flag: bool(env_kwargs.get(flag, False)) for flag in OPTIONAL_ACTIONS})
     for name in overrides:
         if name not in names:
             raise ValueError(f"action_overrides: no action component {name!r}; valid: {list(names)}")
@@ -199,8 +196,8 @@ def episode_steps(env, task: dict[str, Any]) -> Iterator[tuple[float, bool, dict
     ``{name: value}``) replaces components of a constant kind's action (baseline, rules)."""
     constant = kind_action(task["kind"], env)
     overrides = task.get("action_overrides") or {}
-    check_overrides(task["kind"], task["env_kwargs"], overrides)
     names = env.unwrapped.action_names
+    check_overrides(task["kind"], names, overrides)
     for name, value in overrides.items():
         constant[names.index(name)] = value
     policy = _policy(task["policy"]) if task["kind"] == "policy" else None
@@ -326,8 +323,12 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     policy_kwargs = policy_env_kwargs(policy) if policy is not None else {}
     env_kwargs = kind_env_kwargs("policy", policy_kwargs, env_overrides)
     seeds = list(range(seeds_from, seeds_from + episodes))
-    for k in kinds:
-        check_overrides(k, kind_env_kwargs(k, policy_kwargs, env_overrides), action_overrides or {})
+    from toro_gym.envs.walk import OPTIONAL_ACTIONS, action_names
+
+    for k in kinds:  # before any episode: the env's action names from its flags, as WalkEnv derives them
+        kw = kind_env_kwargs(k, policy_kwargs, env_overrides)
+        check_overrides(k, action_names(**{f: bool(kw.get(f, False)) for f in OPTIONAL_ACTIONS}),
+                        action_overrides or {})
     tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), seconds=seconds, video=None,
                   env_kwargs=kind_env_kwargs(k, policy_kwargs, env_overrides),
                   action_overrides=action_overrides)
