@@ -54,6 +54,8 @@ from toro_gym import WALK_POLICY_DT, WALK_TERRAINS, env_id
 from toro_gym.constants import GRAVITY, TOTAL_MASS
 
 KINDS = ("baseline", "rules", "policy")
+CONSTANT_KINDS = ("baseline", "rules")
+"""The kinds whose action is a constant (``kind_action``), on which ``--set`` may hold components."""
 RULES_ENV_KWARGS = {"arm_reflex": True, "arm_range": 1.0, "dcm_stepping": True, "dcm_step_range": 1.0,
                     "step_range_x": 0.2, "step_range_y": 0.06, "knee_lift": True, "knee_lift_range": 1.0}
 """The ``rules`` kind's env arguments; its action is 1 on ``RULE_ACTIONS`` (every gain 1), 0 elsewhere."""
@@ -157,8 +159,9 @@ def check_overrides(kind: str, names: tuple[str, ...], overrides: dict[str, floa
     ``names``: a constant kind, and every name one of them (the error lists the valid ones)."""
     if not overrides:
         return
-    if kind not in ("baseline", "rules"):
-        raise ValueError(f"action_overrides: only for the constant kinds (baseline, rules), not {kind!r}")
+    if kind not in CONSTANT_KINDS:
+        raise ValueError(f"action_overrides: only for the constant kinds ({', '.join(CONSTANT_KINDS)}), "
+                         f"not {kind!r}")
     for name in overrides:
         if name not in names:
             raise ValueError(f"action_overrides: no action component {name!r}; valid: {list(names)}")
@@ -323,11 +326,10 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     policy_kwargs = policy_env_kwargs(policy) if policy is not None else {}
     env_kwargs = kind_env_kwargs("policy", policy_kwargs, env_overrides)
     seeds = list(range(seeds_from, seeds_from + episodes))
-    from toro_gym.envs.walk import OPTIONAL_ACTIONS, action_names
+    from toro_gym.envs.walk import env_action_names
 
-    for k in kinds:  # before any episode: the env's action names from its flags, as WalkEnv derives them
-        kw = kind_env_kwargs(k, policy_kwargs, env_overrides)
-        check_overrides(k, action_names(**{f: bool(kw.get(f, False)) for f in OPTIONAL_ACTIONS}),
+    for k in kinds:  # before any episode
+        check_overrides(k, env_action_names(kind_env_kwargs(k, policy_kwargs, env_overrides)),
                         action_overrides or {})
     tasks = [dict(terrain=t, seed=s, kind=k, policy=str(policy), seconds=seconds, video=None,
                   env_kwargs=kind_env_kwargs(k, policy_kwargs, env_overrides),

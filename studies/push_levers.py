@@ -30,11 +30,11 @@ CELLS = (("flat", "ss_early", 90.0), ("flat", "ss_mid", 90.0), ("grass", "ss_ear
 def run(overrides: dict[str, float], kind: str = "rules", workers: int = 2, iters: int = 3) -> dict[str, Any]:
     """Every cell of ``CELLS`` with ``kind`` and with ``overrides`` on top (``iters``: the bisection's
     halvings, the benchmark's 3)."""
-    from eval.compare import kind_env_kwargs
+    from eval.compare import CONSTANT_KINDS, kind_env_kwargs
     from eval.push_recovery import largest_push
 
-    if kind not in ("baseline", "rules"):
-        raise ValueError(f"push_levers: kind = {kind!r}: valid: ['baseline', 'rules']")
+    if kind not in CONSTANT_KINDS:
+        raise ValueError(f"push_levers: kind = {kind!r}: valid: {list(CONSTANT_KINDS)}")
     if not overrides:
         raise ValueError("push_levers: --set needs at least one NAME=VALUE")
     tasks = [dict(kind=kind, policy="None", env_kwargs=kind_env_kwargs(kind, {}), terrain=t, phase=ph,

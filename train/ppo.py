@@ -51,7 +51,7 @@ import toro_gym
 from toro_gym._validate import check_choice, check_range
 from toro_gym.envs.randomize import PushTaskConfig, curriculum_update
 from toro_gym.envs.vector import EnvFactory, available_cores
-from toro_gym.envs.walk import OPTIONAL_ACTIONS, REWARD_TERMS, action_names
+from toro_gym.envs.walk import REWARD_TERMS, env_action_names
 
 ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 ALGOS = ("ppo", "sac", "tqc")
@@ -251,7 +251,7 @@ class TrainConfig:
         if self.init_action:
             if not self.zero_init_action:
                 raise ValueError(f"{o}.init_action = {list(self.init_action)}: needs zero_init_action")
-            names = action_names(**{flag: bool(self.env_kwargs.get(flag)) for flag in OPTIONAL_ACTIONS})
+            names = env_action_names(self.env_kwargs)
             if self.env_id in toro_gym.ENV_IDS and len(self.init_action) != len(names):
                 raise ValueError(f"{o}.init_action has {len(self.init_action)} values: needs one per action "
                                  f"component, {len(names)} ({', '.join(names)})")

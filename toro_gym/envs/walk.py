@@ -76,6 +76,11 @@ def action_names(arm_reflex: bool = False, dcm_stepping: bool = False, upper_bod
     return (*ACTION_NAMES, *extra)
 
 
+def env_action_names(env_kwargs: Mapping[str, object]) -> tuple[str, ...]:
+    """The action components of ``WalkEnv(**env_kwargs)``, from its flags alone (no env built)."""
+    return action_names(**{flag: bool(env_kwargs.get(flag, False)) for flag in OPTIONAL_ACTIONS})
+
+
 OBS_FIELDS: tuple[tuple[str, int], ...] = (
     ("gravity_torso", 3), ("angvel_torso", 3), ("com_err", 3), ("dcm_err", 3), ("com_vel", 3), ("angmom", 3),
     ("wrench_left", 6), ("wrench_right", 6), ("contact", 2), ("contact_weight", 2), ("phase", 1),
