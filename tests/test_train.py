@@ -154,6 +154,10 @@ def test_the_documented_command_line_parses():
     (["--head-decay", "1.5"], "head_decay"), (["--head-decay", "0.1", "--no-zero-init-action"], "head_decay"),
     (["--env-kwargs", '{"arm_reflex": true, "dcm_stepping": true}',
       "--init-action", *"0 0 0 0 0 0 0 0 0 1".split()], "init_action has 10 values: .* 11"),
+    (["--action-log-std", '{"arm": -1}'], r"action_log_std: \['arm'\] are not .*valid: t_ss, t_ds"),
+    (["--action-log-std", '{"t_ss": 3}'], r"action_log_std\['t_ss'\] = 3"),
+    (["--head-decay", "0.1", "--head-decay-skip", "t_land"], r"head_decay_skip: \['t_land'\] are not"),
+    (["--head-decay-skip", "t_ss"], "head_decay_skip = .*needs head_decay > 0"),
 ])
 def test_invalid_options_name_the_field(argv, field, capsys, monkeypatch):
     """TrainConfig raises the ValueError; at the command line it is an error message, status 2."""
@@ -301,6 +305,46 @@ def test_head_decay_moves_the_mean_action_back_toward_the_start(algo):
     ppo.decay_action_head(model, start, 1.0)
     mean, _ = model.predict(obs, deterministic=True)
     assert np.allclose(mean, np.tile(start, (len(obs), 1)), atol=1e-6)
+    venv.close()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_action_log_std_sets_each_components_exploration_and_head_decay_skip_leaves_its_rows(algo):
+    """The sampled actions about the initial mean have the standard deviation of each component's
+    initial log std (SAC's through its tanh, which barely bends it below 0.4); the skipped components of
+    a decayed head keep their mean action exactly, the others move the decay's fraction back."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(algo=algo, env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, buffer_size=1000,
+                          action_log_std={"t_ds": -1.2, "step_y": -3.0}, head_decay=0.25,
+                          head_decay_skip=("t_ds", "w_com"))
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.algorithm(algo)("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0,
+                                **ppo.algo_kwargs(cfg, venv.action_space.shape[0]))
+    log_std = cfg.initial_log_std(venv.action_space.shape[0])
+    assert list(log_std) == [-1.75, -1.2] + [-1.75] * 6 + [-3.0]  # t_ss t_ds w_* step_x step_y
+    ppo.zero_action_head(model, (), log_std)
+    obs = np.random.default_rng(0).normal(0.0, 3.0, (64, venv.observation_space.shape[0])).astype(np.float32)
+    noisy = np.array([model.predict(obs[:1])[0][0] for _ in range(3000)])
+    assert np.allclose(noisy.std(axis=0), np.exp(log_std), rtol=0.1)
+    if algo == "sac":  # the temperature holds the initial Gaussian's entropy, component by component
+        gaussian = log_std + 0.5 * math.log(2 * math.pi * math.e)
+        assert ppo.target_entropy(cfg, 9) == pytest.approx(gaussian.sum())
+    layer = model.actor.mu if algo == "sac" else model.policy.action_net
+    with torch.no_grad():
+        layer.weight.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(2))
+        layer.bias.add_(0.1)
+    drifted, _ = model.predict(obs, deterministic=True)
+    skip = cfg.action_indices(cfg.head_decay_skip)
+    assert skip == (1, 3)
+    ppo.decay_action_head(model, (), cfg.head_decay, skip)
+    mean, _ = model.predict(obs, deterministic=True)
+    assert np.allclose(mean[:, skip], drifted[:, skip], atol=1e-6)
+    moved = [i for i in range(9) if i not in skip]
+    if algo == "ppo":  # affine head: exactly 0.75 of the drift is left
+        assert np.allclose(mean[:, moved], 0.75 * drifted[:, moved], atol=1e-6)
+    assert (np.abs(mean[:, moved]) < np.abs(drifted[:, moved]) + 1e-7).all()
     venv.close()
 
 

@@ -166,6 +166,9 @@ class TrainConfig:
     """Hidden activation: 'tanh' or 'relu'."""
     log_std_init: float = -1.75
     """Initial log standard deviation of the Gaussian policy (-1.75: 0.17 in action units)."""
+    action_log_std: Annotated[dict[str, float], _JSON_OBJECT] = field(default_factory=dict)
+    """Initial log standard deviation of the named action components, the others' being log_std_init
+    (one JSON word, e.g. '{"t_ss": -1.2, "t_ds": -1.2}'): a wider exploration where a component needs it."""
     use_sde: bool = False
     """Generalized state-dependent exploration (gSDE): the exploration noise is a function of the
     policy's features, its matrix drawn every ``sde_sample_freq`` steps, instead of white noise at
@@ -182,6 +185,9 @@ class TrainConfig:
     """After each rollout, pull the policy's output layer toward its start: weights x (1 - head_decay),
     bias -> init_action + (1 - head_decay) (bias - init_action) (train.ppo.decay_action_head); 0 = off.
     A prior toward the initial policy: decoupled weight decay toward the start, not toward zero."""
+    head_decay_skip: tuple[str, ...] = ()
+    """Action components whose rows of the output layer head_decay leaves alone (free to move away from
+    init_action), e.g. ``t_ss t_ds``."""
     norm_obs: bool = True
     """VecNormalize: normalize observations by running statistics."""
     norm_reward: bool = True
@@ -260,6 +266,14 @@ class TrainConfig:
         check_range(o, "head_decay", self.head_decay, 0.0, 1.0)
         if self.head_decay > 0 and not self.zero_init_action:
             raise ValueError(f"{o}.head_decay = {self.head_decay}: needs zero_init_action (its start)")
+        if not isinstance(self.action_log_std, dict):
+            raise ValueError(f"{o}.action_log_std = {self.action_log_std!r}: must be a JSON object (dict)")
+        self._check_action_names("action_log_std", tuple(self.action_log_std))
+        for name, v in self.action_log_std.items():
+            check_range(o, f"action_log_std[{name!r}]", v, -10.0, 2.0)
+        self._check_action_names("head_decay_skip", self.head_decay_skip)
+        if self.head_decay_skip and self.head_decay == 0:
+            raise ValueError(f"{o}.head_decay_skip = {list(self.head_decay_skip)}: needs head_decay > 0")
         check_range(o, "clip_obs", self.clip_obs, 0.0, 1e3, lo_open=True)
         check_range(o, "eval_freq", self.eval_freq, 0, 10**12)
         check_range(o, "eval_episodes", self.eval_episodes, 1, 10**4)
@@ -268,6 +282,33 @@ class TrainConfig:
         check_range(o, "torch_threads", self.torch_threads, 1, 256)
         check_range(o, "verbose", self.verbose, 0, 2)
 
+    def _check_action_names(self, field_name: str, names: tuple[str, ...]) -> None:
+        """``names`` must be action components of the config's env (a toro_gym id, whose names are
+        known from its flags)."""
+        if not names:
+            return
+        o = f"TrainConfig.{field_name}"
+        if self.env_id not in toro_gym.ENV_IDS:
+            raise ValueError(f"{o} names action components: needs a toro_gym env (one of "
+                             f"{', '.join(toro_gym.ENV_IDS)}), not {self.env_id!r}")
+        valid = env_action_names(self.env_kwargs)
+        bad = [n for n in names if n not in valid]
+        if bad:
+            raise ValueError(f"{o}: {bad} are not action components of this env; valid: {', '.join(valid)}")
+
+    def action_indices(self, names: tuple[str, ...]) -> tuple[int, ...]:
+        """The positions of the named action components in the env's action."""
+        valid = env_action_names(self.env_kwargs)
+        return tuple(valid.index(n) for n in names)
+
+    def initial_log_std(self, n_actions: int) -> np.ndarray:
+        """The initial log standard deviation per action component: log_std_init, with action_log_std's
+        values at their components."""
+        log_std = np.full(n_actions, self.log_std_init)
+        for i, v in zip(self.action_indices(tuple(self.action_log_std)), self.action_log_std.values()):
+            log_std[i] = v
+        return log_std
+
     # ------------------------------------------------------------------ JSON
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (paths as strings, tuples as lists)."""
@@ -275,6 +316,7 @@ class TrainConfig:
         d["out"] = str(self.out)
         d["net_arch"] = list(self.net_arch)
         d["init_action"] = list(self.init_action)
+        d["head_decay_skip"] = list(self.head_decay_skip)
         return d
 
     @classmethod
@@ -287,7 +329,7 @@ class TrainConfig:
         d = dict(d)
         if "out" in d:
             d["out"] = Path(d["out"])
-        for name in ("net_arch", "init_action"):
+        for name in ("net_arch", "init_action", "head_decay_skip"):
             if name in d:
                 d[name] = tuple(d[name])
         return cls(**d)
@@ -315,8 +357,8 @@ def config_from_args(argv: list[str] | None = None) -> TrainConfig:
     return tyro.cli(TrainConfig, args=argv, prog=prog, description=__doc__.split("\n\n")[0], default=base)
 
 
-FROZEN_ON_RESUME = ("algo", "env_id", "env_kwargs", "net_arch", "activation", "log_std_init", "use_sde",
-                    "init_action", "norm_obs", "norm_reward", "clip_obs")
+FROZEN_ON_RESUME = ("algo", "env_id", "env_kwargs", "net_arch", "activation", "log_std_init",
+                    "action_log_std", "use_sde", "init_action", "norm_obs", "norm_reward", "clip_obs")
 """Fields a resumed run cannot change (the network and the meaning of its inputs and outputs)."""
 
 
@@ -519,11 +561,11 @@ INITIAL_ENT_COEF = 0.01
 
 def target_entropy(cfg: TrainConfig, n_actions: int) -> float:
     """Off-policy: the entropy the temperature holds, that of the initial policy's Gaussian,
-    ``n_actions (log_std_init + ln(2 pi e) / 2)`` (before the tanh, which barely bends it near 0). SB3's
-    default, ``-n_actions``, is far below it at a residual's small noise (-14 against -2.5 for 14
-    actions at 0.2), so the temperature would shrink only slowly while its bonus drove the noise up
-    (docs/experiments.md, *From zero on the estimator*)."""
-    return n_actions * (cfg.log_std_init + 0.5 * math.log(2.0 * math.pi * math.e))
+    ``sum_i (log_std_i + ln(2 pi e) / 2)`` (:meth:`TrainConfig.initial_log_std`; before the tanh, which
+    barely bends it near 0). SB3's default, ``-n_actions``, is far below it at a residual's small noise
+    (-14 against -2.5 for 14 actions at 0.2), so the temperature would shrink only slowly while its bonus
+    drove the noise up (docs/experiments.md, *From zero on the estimator*)."""
+    return float(cfg.initial_log_std(n_actions).sum()) + n_actions * 0.5 * math.log(2.0 * math.pi * math.e)
 
 
 def algo_kwargs(cfg: TrainConfig, n_actions: int | None = None) -> dict[str, Any]:
@@ -560,31 +602,47 @@ def _action_head(model: BaseAlgorithm,
     return model.policy.action_net, a0
 
 
+def set_log_std(model: BaseAlgorithm, log_std: float | np.ndarray) -> None:
+    """Set the policy's log standard deviation, one value or one per action component: PPO's
+    ``log_std`` parameter (with gSDE, each component's column); an off-policy actor's log-std layer
+    gets zero weights and the bias ``log_std`` (state-independent, as PPO's); with gSDE its parameter."""
+    params = model.actor.log_std if isinstance(model, OffPolicyAlgorithm) else model.policy.log_std
+    with torch.no_grad():
+        value = torch.as_tensor(log_std, dtype=torch.float32)
+        if isinstance(params, torch.nn.Linear):
+            params.weight.zero_()
+            params.bias.copy_(value.expand_as(params.bias))
+        else:
+            params.copy_(value.expand_as(params))
+
+
 def zero_action_head(model: BaseAlgorithm, init_action: tuple[float, ...] = (),
-                     log_std_init: float | None = None) -> None:
+                     log_std: float | np.ndarray | None = None) -> None:
     """Zero the weights of the policy's output layer and set its bias to ``init_action`` (default 0):
     the mean action is then ``init_action`` for every observation (0: the model-based baseline) while
-    the gradient w.r.t. the layer is not zero. An off-policy actor's log-std layer is zeroed too, with
-    the bias ``log_std_init``, so that it starts with PPO's exploration noise."""
+    the gradient w.r.t. the layer is not zero. ``log_std`` given: :func:`set_log_std` too (an off-policy
+    actor then starts with PPO's state-independent exploration noise)."""
     layer, bias = _action_head(model, init_action)
     with torch.no_grad():
         layer.weight.zero_()
         layer.bias.copy_(bias)
-        if log_std_init is not None and isinstance(model, OffPolicyAlgorithm) \
-                and isinstance(model.actor.log_std, torch.nn.Linear):
-            model.actor.log_std.weight.zero_()
-            model.actor.log_std.bias.fill_(log_std_init)
+    if log_std is not None:
+        set_log_std(model, log_std)
 
 
-def decay_action_head(model: BaseAlgorithm, init_action: tuple[float, ...], decay: float) -> None:
+def decay_action_head(model: BaseAlgorithm, init_action: tuple[float, ...], decay: float,
+                      skip: tuple[int, ...] = ()) -> None:
     """Move the policy's output layer the fraction ``decay`` of the way back to the state
-    :func:`zero_action_head` gives it: ``W <- (1 - decay) W``, ``b <- b0 + (1 - decay) (b - b0)``. The
-    hidden layers are left alone; with the weights at zero the mean action is ``init_action`` wherever
-    the observation is, so this is weight decay toward the initial policy."""
+    :func:`zero_action_head` gives it: ``W <- (1 - decay) W``, ``b <- b0 + (1 - decay) (b - b0)``, except
+    the rows of the action components ``skip`` (indices), left as they are. The hidden layers are left
+    alone; with the weights at zero the mean action is ``init_action`` wherever the observation is, so
+    this is weight decay toward the initial policy."""
     layer, bias = _action_head(model, init_action)
+    keep = torch.full_like(bias, 1.0 - decay)
+    keep[list(skip)] = 1.0
     with torch.no_grad():
-        layer.weight.mul_(1.0 - decay)
-        layer.bias.copy_(bias + (1.0 - decay) * (layer.bias - bias))
+        layer.weight.mul_(keep[:, None])
+        layer.bias.copy_(bias + keep * (layer.bias - bias))
 
 
 class TrainedPolicy:
@@ -745,15 +803,15 @@ class HeadDecayCallback(BaseCallback):
     """``TrainConfig.head_decay``: :func:`decay_action_head` at the end of every rollout (before its
     update)."""
 
-    def __init__(self, init_action: tuple[float, ...], decay: float):
+    def __init__(self, init_action: tuple[float, ...], decay: float, skip: tuple[int, ...] = ()):
         super().__init__()
-        self.init_action, self.decay = init_action, decay
+        self.init_action, self.decay, self.skip = init_action, decay, skip
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_end(self) -> None:
-        decay_action_head(self.model, self.init_action, self.decay)
+        decay_action_head(self.model, self.init_action, self.decay, self.skip)
         weight = _action_head(self.model, ())[0].weight.detach()
         self.logger.record("train/action_head_norm", float(weight.norm()))
 
@@ -912,8 +970,11 @@ def train(cfg: TrainConfig) -> TrainResult:
             model = trainer(cfg)("MlpPolicy", vn, policy_kwargs=policy_kwargs(cfg), tensorboard_log=str(tb),
                                  seed=cfg.seed, device=cfg.device, verbose=cfg.verbose,
                                  **algo_kwargs(cfg, venv.action_space.shape[0]))
+            log_std = cfg.initial_log_std(venv.action_space.shape[0])
             if cfg.zero_init_action:
-                zero_action_head(model, cfg.init_action, cfg.log_std_init)
+                zero_action_head(model, cfg.init_action, log_std)
+            elif cfg.action_log_std:
+                set_log_std(model, log_std)
         _write_config(cfg)
         checkpoint = AtomicCheckpointCallback(
             max(cfg.checkpoint_freq // n, 1) if cfg.checkpoint_freq else 0, str(ckpt_dir),
@@ -924,7 +985,8 @@ def train(cfg: TrainConfig) -> TrainResult:
         if task is not None:
             callbacks.append(PushCurriculumCallback(task, cfg.out / CURRICULUM_FILE))
         if cfg.head_decay > 0:
-            callbacks.append(HeadDecayCallback(cfg.init_action, cfg.head_decay))
+            callbacks.append(HeadDecayCallback(cfg.init_action, cfg.head_decay,
+                                               cfg.action_indices(cfg.head_decay_skip)))
         if cfg.eval_freq > 0:
             n_eval = min(n, cfg.eval_episodes)
             eval_env = VecNormalize(make_vec_env(cfg, n_eval), training=False, norm_obs=cfg.norm_obs,
