@@ -504,7 +504,8 @@ def test_an_evaluation_reuses_the_env_kwargs_that_define_the_action(tmp_path):
 def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     out = tmp_path / "run"
     run_train(*TINY, "--total-timesteps", "2048", "--eval-freq", "1024", "--eval-episodes", "1",
-              "--checkpoint-freq", "1024", "--head-decay", "0.5", "--out", str(out), "--verbose", "0")
+              "--checkpoint-freq", "1024", "--head-decay", "0.5", "--out", str(out), "--verbose", "0",
+              "--action-log-std", '{"t_ds": -1.0}', "--head-decay-skip", "t_ds")
     for name in ("model.zip", "vecnormalize.pkl", "config.json", "best/best_model.zip",
                  "best/vecnormalize.pkl", "eval/evaluations.npz"):
         assert (out / name).is_file(), name
@@ -514,10 +515,13 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
     assert zips == {"ppo_1024_steps.zip", "ppo_2048_steps.zip"}
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["n_envs"] == 2 and cfg["env_kwargs"] == TINY_ENV and cfg["total_timesteps"] == 2048
+    assert cfg["action_log_std"] == {"t_ds": -1.0} and cfg["head_decay_skip"] == ["t_ds"]
 
     policy = ppo.TrainedPolicy.load(out / "model.zip")
     assert policy.model.num_timesteps == 2048
     assert policy.model.policy.mlp_extractor.policy_net[0].out_features == 64
+    log_std = policy.model.policy.log_std.detach().numpy()  # two updates at lr 3e-4 from its start
+    assert np.allclose(log_std, [-1.75, -1.0] + [-1.75] * 7, atol=0.05)
     assert ppo.policy_env_kwargs(out / "model.zip") == {"policy_dt": 0.005}
     # 2 reset observations, then 2 per step: VecNormalize saw every observation of the run
     count = obs_count(out / "vecnormalize.pkl")
@@ -553,6 +557,8 @@ def test_a_2048_step_run_saves_loads_and_resumes(tmp_path):
         ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--net-arch", "8"]))
     with pytest.raises(ppo.RunError, match="use_sde"):  # gSDE has another std parameter: a new network
         ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--use-sde"]))
+    with pytest.raises(ppo.RunError, match="action_log_std"):
+        ppo.train(ppo.config_from_args(["--out", str(out), "--resume", "--action-log-std", "{}"]))
 
     # resume: the saved config, a new total; in-process envs this time (the layout of the envs may change)
     run_train("--out", str(out), "--resume", "--total-timesteps", "3072", "--vec-env", "dummy",
