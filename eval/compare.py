@@ -319,6 +319,7 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     run's (an ablation: ``timing_range=0`` switches the policy's timing residuals off).
     ``action_overrides``: ``{name: value}`` held on the constant kinds' actions (``--set``; the kind
     ``policy`` refuses them)."""
+    from toro_gym.envs.walk import env_action_names
     from train.ppo import policy_env_kwargs
 
     if "policy" in kinds and policy is None:
@@ -326,8 +327,6 @@ def compare(policy: Path | None, episodes: int, seeds_from: int = 0,
     policy_kwargs = policy_env_kwargs(policy) if policy is not None else {}
     env_kwargs = kind_env_kwargs("policy", policy_kwargs, env_overrides)
     seeds = list(range(seeds_from, seeds_from + episodes))
-    from toro_gym.envs.walk import env_action_names
-
     for k in kinds:  # before any episode
         check_overrides(k, env_action_names(kind_env_kwargs(k, policy_kwargs, env_overrides)),
                         action_overrides or {})
