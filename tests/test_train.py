@@ -440,6 +440,30 @@ def test_gsde_explores_about_the_zeroed_head_with_noise_held_between_draws():
     venv.close()
 
 
+def test_gsde_noise_of_a_component_scales_with_its_own_log_std():
+    # gSDE's noise is latent . eps, eps ~ N(0, exp(log_std)^2) per column: each component's sd is the
+    # latent's norm times its column's exp(log_std), so one column 1 higher is e times the others' sd
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, use_sde=True)
+    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
+    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    n = venv.action_space.shape[0]
+    log_std = np.full(n, -4.0)
+    log_std[0] = -3.0
+    ppo.zero_action_head(model, (), log_std)
+    obs = np.random.default_rng(1).normal(0.0, 1.0, (1, venv.observation_space.shape[0])).astype(np.float32)
+    draws = []
+    for _ in range(400):
+        model.policy.reset_noise()
+        draws.append(model.predict(obs)[0][0])
+    sd = np.std(draws, axis=0)
+    assert np.abs(np.asarray(draws)).max() < 1.0  # none clipped at the action bounds
+    np.testing.assert_allclose(sd[0] / sd[1:], math.e, rtol=0.2)
+    np.testing.assert_allclose(sd[1:] / sd[1:].mean(), 1.0, rtol=0.2)
+    venv.close()
+
+
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     path = tmp_path / "model.zip"
     ppo.atomic_write(path, lambda f: f.write(b"old"))
