@@ -255,12 +255,18 @@ def test_episode_seconds_lengthen_the_time_limit():
 
 
 # ---------------------------------------------------------------------------- policy and files
-def test_zeroed_action_head_gives_exactly_the_zero_residual():
+def ppo_on_one_env(cfg: ppo.TrainConfig):
+    """A PPO model of ``cfg`` (seed 0) on one in-process env of ``cfg`` under VecNormalize, and the env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV)
     venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
     model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    return model, venv
+
+
+def test_zeroed_action_head_gives_exactly_the_zero_residual():
+    cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV)
+    model, venv = ppo_on_one_env(cfg)
     obs = np.random.default_rng(0).normal(0.0, 3.0, (64, venv.observation_space.shape[0])).astype(np.float32)
     mean_before, _ = model.predict(obs, deterministic=True)
     assert np.abs(mean_before).max() > 0  # orthogonal init with gain 0.01: small, not zero
@@ -422,11 +428,8 @@ def test_an_off_policy_run_saves_its_replay_buffer_and_resumes_with_it(tmp_path)
 
 
 def test_gsde_explores_about_the_zeroed_head_with_noise_held_between_draws():
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
     cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, use_sde=True, sde_sample_freq=4)
-    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
-    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    model, venv = ppo_on_one_env(cfg)
     assert model.use_sde and model.sde_sample_freq == 4
     ppo.zero_action_head(model)
     obs = np.random.default_rng(0).normal(0.0, 1.0, (1, venv.observation_space.shape[0])).astype(np.float32)
@@ -443,11 +446,8 @@ def test_gsde_explores_about_the_zeroed_head_with_noise_held_between_draws():
 def test_gsde_noise_of_a_component_scales_with_its_own_log_std():
     # gSDE's noise is latent . eps, eps ~ N(0, exp(log_std)^2) per column: each component's sd is the
     # latent's norm times its column's exp(log_std), so one column 1 higher is e times the others' sd
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
     cfg = ppo.TrainConfig(env_id="toro_gym/WalkFlat-v0", env_kwargs=TINY_ENV, use_sde=True)
-    venv = VecNormalize(DummyVecEnv([ppo.EnvFactory(cfg.env_id, cfg.env_kwargs, False)]))
-    model = ppo.PPO("MlpPolicy", venv, policy_kwargs=ppo.policy_kwargs(cfg), seed=0, **ppo.ppo_kwargs(cfg))
+    model, venv = ppo_on_one_env(cfg)
     n = venv.action_space.shape[0]
     log_std = np.full(n, -4.0)
     log_std[0] = -3.0
